@@ -1,0 +1,59 @@
+"""What every algorithm offers the trial loop, and the requests it can make of workers.
+
+An algorithm never touches the network, files or a dashboard. Each iteration the trial loop asks it
+for requests, has workers run them, and tells it the results in request order, so its numbers
+depend only on its config and seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Evaluate:
+    """Roll out the policy with parameters `params` and normalizer (obs_mean, obs_std), one
+    episode per seed."""
+
+    params: np.ndarray  # (n_params,) float64
+    obs_mean: np.ndarray  # (obs_dim,)
+    obs_std: np.ndarray  # (obs_dim,)
+    seeds: np.ndarray  # (episodes,) int64
+
+
+@dataclass(frozen=True)
+class Evaluated:
+    returns: np.ndarray  # (episodes,) true episode returns
+    lengths: np.ndarray  # (episodes,) env steps per episode
+    obs_count: int
+    obs_mean: np.ndarray  # (obs_dim,)
+    obs_m2: np.ndarray  # (obs_dim,) sum of squared deviations from obs_mean
+
+
+@dataclass(frozen=True)
+class Policy:
+    """A policy worth keeping: its flat parameters, the normalizer it ran with, how it did."""
+
+    params: np.ndarray
+    obs_mean: np.ndarray
+    obs_std: np.ndarray
+    mean_return: float
+
+
+class Algorithm(Protocol):
+    def ask(self) -> list[Evaluate]:
+        """The requests of the next iteration."""
+
+    def tell(self, results: list[Evaluated]) -> dict[str, float]:
+        """Results in request order; returns the iteration's metrics (algorithm-specific keys)."""
+
+    def best(self) -> Policy | None:
+        """The best policy seen so far."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly where it is (deep copies, no I/O)."""
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...

@@ -1,0 +1,328 @@
+"""Sweep files: schema, overrides, validation with precise messages, expansion into trials.
+
+Trials are grid x zip x seeds. Every trial's config is validated in full (including the
+algorithm's own params) before anything runs, and every problem is reported with the file, the
+key path, the line it came from (or the -o flag that set it), what was expected and, for a
+misspelled key, the likely intended name.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import itertools
+import re
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeInt,
+    PositiveInt,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from orchestrator.algorithms import ALGORITHMS
+from orchestrator.errors import UserError
+from workers.policies import LinearPolicy, PolicySpec
+from workers.tasks import task_ids
+
+KeyPath = tuple[str | int, ...]
+
+
+class Budget(BaseModel):
+    """A trial stops at the first of these it reaches (checked after each iteration)."""
+
+    model_config = ConfigDict(extra="forbid")
+    episodes: PositiveInt | None = None
+    env_steps: PositiveInt | None = None
+    iterations: PositiveInt | None = None
+
+    @model_validator(mode="after")
+    def _at_least_one(self) -> Budget:
+        if self.episodes is None and self.env_steps is None and self.iterations is None:
+            raise ValueError("set at least one of episodes, env_steps, iterations")
+        return self
+
+
+class SweepSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    grid: dict[str, list[Any]] = Field(default_factory=dict)
+    zip: dict[str, list[Any]] = Field(default_factory=dict)
+
+    @field_validator("grid", "zip")
+    @classmethod
+    def _non_empty(cls, axes: dict[str, list[Any]]) -> dict[str, list[Any]]:
+        for key, values in axes.items():
+            if not _DOTTED.match(key):
+                raise ValueError(f"{key!r} is not a dotted key path such as params.sigma0")
+            if key.split(".")[0] in ("sweep", "seeds", "name"):
+                raise ValueError(f"{key!r} cannot be swept")
+            if not values:
+                raise ValueError(f"{key!r} needs at least one value")
+        return axes
+
+    @field_validator("zip")
+    @classmethod
+    def _equal_lengths(cls, axes: dict[str, list[Any]]) -> dict[str, list[Any]]:
+        lengths = {key: len(values) for key, values in axes.items()}
+        if len(set(lengths.values())) > 1:
+            listed = ", ".join(f"{key} has {n}" for key, n in lengths.items())
+            raise ValueError(f"zip lists must have equal lengths: {listed}")
+        return axes
+
+
+class TrialConfig(BaseModel):
+    """What one trial runs: everything in a sweep file but the seeds list and the sweep."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,79}$")
+    algorithm: str
+    task: str
+    policy: PolicySpec = Field(default_factory=LinearPolicy)
+    budget: Budget
+    params: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("algorithm")
+    @classmethod
+    def _known_algorithm(cls, name: str) -> str:
+        return _one_of(name, list(ALGORITHMS), "algorithm")
+
+    @field_validator("task")
+    @classmethod
+    def _known_task(cls, name: str) -> str:
+        return _one_of(name, list(task_ids()), "gymnasium MuJoCo v5 env id")
+
+    def algorithm_params(self) -> BaseModel:
+        return ALGORITHMS[self.algorithm].params.model_validate(self.params)
+
+
+class SweepFile(TrialConfig):
+    seeds: list[NonNegativeInt] = Field(min_length=1)
+    sweep: SweepSpec = Field(default_factory=SweepSpec)
+
+    @field_validator("seeds")
+    @classmethod
+    def _unique(cls, seeds: list[int]) -> list[int]:
+        if len(set(seeds)) != len(seeds):
+            raise ValueError("seeds must be distinct")
+        return seeds
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    id: str  # stable: c<config index>-s<seed>, so added seeds never renumber existing trials
+    label: str  # the swept values, e.g. "params.sigma0=0.1"
+    varied: dict[str, Any]
+    seed: int
+    config: TrialConfig
+    params: BaseModel  # the algorithm's validated params
+
+
+@dataclass(frozen=True)
+class Sweep:
+    source: str
+    resolved: dict[str, Any]  # the sweep file with overrides applied
+    trials: list[TrialSpec]
+
+
+_DOTTED = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def _one_of(value: str, choices: list[str], what: str) -> str:
+    if value not in choices:
+        hint = difflib.get_close_matches(value, choices, n=1)
+        guess = f"; did you mean {hint[0]!r}?" if hint else ""
+        raise ValueError(f"unknown {what} {value!r}; expected one of: {', '.join(choices)}{guess}")
+    return value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`KEY=VALUE` with KEY a dotted path and VALUE a YAML scalar or flow collection."""
+    key, sep, raw = text.partition("=")
+    if not sep or not _DOTTED.match(key):
+        raise UserError(f"-o {text}: expected KEY=VALUE with a dotted key, e.g. -o params.popsize=32")
+    try:
+        return key, yaml.safe_load(raw) if raw else ""
+    except yaml.YAMLError as exc:
+        raise UserError(f"-o {text}: the value is not valid YAML: {exc}") from None
+
+
+def load(path: str | Path, overrides: list[str] = ()) -> Sweep:
+    """Read, override, validate and expand a sweep file; raises UserError on any problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read the sweep file: {exc.strerror}") from None
+    raw, lines = _load_yaml(text, path)
+    origins: dict[KeyPath, tuple[str, int | None]] = {}
+    for item in overrides:
+        key, value = parse_override(item)
+        _set_dotted(raw, key, value, path, f"-o {item}")
+        origins[tuple(key.split("."))] = (f"-o {item}", None)
+    report = _Report(path, lines)
+    try:
+        base = SweepFile.model_validate(raw)
+    except ValidationError as exc:
+        raise UserError("\n".join(report.lines_of(exc, (), origins))) from None
+    for kind, axes in (("grid", base.sweep.grid), ("zip", base.sweep.zip)):
+        for key in axes:
+            origins[tuple(key.split("."))] = (f"sweep.{kind}.{key}", lines.get(("sweep", kind, key)))
+    trials, problems = [], []
+    for config_index, varied in enumerate(_combinations(base.sweep)):
+        trial_raw = {key: value for key, value in copy.deepcopy(raw).items() if key not in ("seeds", "sweep")}
+        for key, value in varied.items():
+            _set_dotted(trial_raw, key, value, path, f"sweep key {key}")
+        try:
+            config = TrialConfig.model_validate(trial_raw)
+        except ValidationError as exc:
+            problems += report.lines_of(exc, (), origins)
+            continue
+        try:
+            params = config.algorithm_params()
+        except ValidationError as exc:
+            problems += report.lines_of(exc, ("params",), origins)
+            continue
+        label = " ".join(f"{key}={_short(value)}" for key, value in varied.items())
+        for seed in base.seeds:
+            trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params))
+    if problems:
+        raise UserError("\n".join(dict.fromkeys(problems)))
+    return Sweep(str(path), raw, trials)
+
+
+def _short(value: Any) -> str:
+    return yaml.safe_dump(value, default_flow_style=True, width=1000).strip().removesuffix("...").strip()
+
+
+def _combinations(spec: SweepSpec) -> list[dict[str, Any]]:
+    grid = [dict(zip(spec.grid, values)) for values in itertools.product(*spec.grid.values())]
+    n_zip = len(next(iter(spec.zip.values()))) if spec.zip else 1
+    zipped = [{key: values[i] for key, values in spec.zip.items()} for i in range(n_zip)]
+    return [{**g, **z} for g in grid for z in zipped]
+
+
+def _set_dotted(raw: dict, key: str, value: Any, path: Path, origin: str) -> None:
+    node = raw
+    *parents, leaf = key.split(".")
+    for part in parents:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise UserError(f"{path}: {origin}: {'.'.join(parents)} is not a mapping, cannot set {key}")
+        node = child
+    node[leaf] = value
+
+
+def _load_yaml(text: str, path: Path) -> tuple[dict, dict[KeyPath, int]]:
+    """The document as plain data, and the line of every key path in it."""
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            raise UserError(f"{path}: the sweep file is empty")
+        lines: dict[KeyPath, int] = {}
+        _walk(node, (), lines)
+        data = loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f":{mark.line + 1}" if mark else ""
+        raise UserError(f"{path}{where}: not valid YAML: {getattr(exc, 'problem', None) or exc}") from None
+    finally:
+        loader.dispose()
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: a sweep file must be a mapping of keys (name, algorithm, task, ...)")
+    return data, lines
+
+
+def _walk(node: yaml.Node, at: KeyPath, lines: dict[KeyPath, int]) -> None:
+    lines[at] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        for key, value in node.value:
+            child = (*at, key.value if isinstance(key, yaml.ScalarNode) else str(key))
+            _walk(value, child, lines)
+            lines[child] = key.start_mark.line + 1
+    elif isinstance(node, yaml.SequenceNode):
+        for i, value in enumerate(node.value):
+            _walk(value, (*at, i), lines)
+
+
+@dataclass
+class _Report:
+    path: Path
+    lines: dict[KeyPath, int]
+
+    def lines_of(
+        self, exc: ValidationError, prefix: KeyPath, origins: dict[KeyPath, tuple[str, int | None]]
+    ) -> list[str]:
+        """One line per problem: where it came from, the key path, what was expected."""
+        out = []
+        for err in exc.errors():
+            loc = (*prefix, *_clean_loc(err["loc"]))
+            key = ".".join(map(str, loc)) or "(top level)"
+            out.append(f"{self._where(loc, origins)}: {key}: {self._explain(err, loc)}")
+        return out
+
+    def _where(self, loc: KeyPath, origins: dict[KeyPath, tuple[str, int | None]]) -> str:
+        for n in range(len(loc), 0, -1):
+            if loc[:n] in origins:
+                what, line = origins[loc[:n]]
+                return f"{self.path}{f':{line}' if line else ''} ({what})"
+        for n in range(len(loc), -1, -1):
+            if loc[:n] in self.lines:
+                return f"{self.path}:{self.lines[loc[:n]]}"
+        return str(self.path)
+
+    def _explain(self, err: dict, loc: KeyPath) -> str:
+        if err["type"] == "extra_forbidden":
+            allowed = _allowed_keys(loc[:-1])
+            hint = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+            guess = f"; did you mean {hint[0]!r}?" if hint else ""
+            return f"unknown key; expected one of: {', '.join(allowed)}{guess}"
+        if err["type"] == "missing":
+            return "required key is missing"
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] in ("value_error", "assertion_error"):
+            return msg
+        return f"{msg} (got {_short(err.get('input'))})"
+
+
+_POLICY_TAGS = {"linear", "mlp"}
+
+
+def _clean_loc(loc: tuple) -> KeyPath:
+    """Drop the union tag pydantic puts in the path of a policy error (policy.mlp.hidden)."""
+    if len(loc) > 1 and loc[0] == "policy" and loc[1] in _POLICY_TAGS:
+        return (loc[0], *loc[2:])
+    return tuple(loc)
+
+
+def _allowed_keys(parent: KeyPath) -> list[str]:
+    """Keys a mapping at `parent` accepts, for suggestions."""
+    if parent[:1] == ("params",):
+        models: list[type[BaseModel]] = [entry.params for entry in ALGORITHMS.values()]
+        parent = parent[1:]
+    else:
+        models = [SweepFile]
+    for part in parent:
+        models = [
+            m for model in models if part in model.model_fields for m in _models_in(model.model_fields[part].annotation)
+        ]
+    return sorted({name for model in models for name in model.model_fields})
+
+
+def _models_in(annotation: Any) -> list[type[BaseModel]]:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType, typing.Annotated) or args:
+        return [m for arg in args for m in _models_in(arg)]
+    return []

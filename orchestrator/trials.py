@@ -1,0 +1,189 @@
+"""The trial loop: algorithms ask, workers roll out, results are told back in request order.
+
+All trials of a sweep run at once: each holds at most one iteration of jobs in the scheduler, and
+the scheduler serves lower-numbered trials first, so trials finish roughly in order while later
+ones soak up the workers an iteration's stragglers would leave idle. A trial's numbers depend only
+on its config and seed: results are applied in job order whatever order replies arrive in.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from algorithms.base import Evaluated
+from orchestrator.algorithms import ALGORITHMS
+from orchestrator.rundir import RunDir
+from orchestrator.scheduler import Scheduler
+from orchestrator.sweep import TrialSpec
+from workers import protocol
+from workers.policies import num_params, unflatten
+from workers.tasks import task_info
+
+SUMMARY_EVERY_S = 2.0
+
+
+class Trial:
+    def __init__(self, spec: TrialSpec, index: int):
+        self.spec = spec
+        self.index = index
+        config = spec.config
+        self.info = task_info(config.task)
+        n_params = num_params(config.policy, self.info.obs_dim, self.info.act_dim)
+        self.algorithm = ALGORITHMS[config.algorithm].build(spec.params, n_params, self.info.obs_dim, spec.seed)
+        self.status = "pending"
+        self.reason: str | None = None
+        self.iteration = self.episodes = self.env_steps = 0
+        self.best_return: float | None = None
+        self.last_mean_return: float | None = None
+        self.started_at: float | None = None
+        self.elapsed_s = 0.0
+        self._results: list[Evaluated | None] = []
+
+    @property
+    def active(self) -> bool:
+        return self.status in ("pending", "running")
+
+    def job_ids(self) -> list[str]:
+        return [f"{self.spec.id}/i{self.iteration}/{i}" for i in range(len(self._results))]
+
+    def next_jobs(self) -> list[tuple[str, bytes]]:
+        """Encoded jobs of the next iteration, one per request."""
+        if self.started_at is None:
+            self.started_at, self.status = time.monotonic(), "running"
+        config = self.spec.config
+        requests = self.algorithm.ask()
+        self._results = [None] * len(requests)
+        jobs = []
+        for job_id, request in zip(self.job_ids(), requests):
+            job = protocol.RolloutJob(
+                job_id=job_id,
+                task=config.task,
+                policy=config.policy,
+                params=request.params[None, :],
+                obs_mean=request.obs_mean,
+                obs_std=request.obs_std,
+                seeds=request.seeds[None, :],
+            )
+            jobs.append((job_id, protocol.encode(job)))
+        return jobs
+
+    def take(self, job_id: str, result: protocol.RolloutResult) -> bool:
+        """Store one result; True once the iteration has all of them."""
+        index = int(job_id.rsplit("/", 1)[1])
+        self._results[index] = Evaluated(
+            returns=result.returns[0],
+            lengths=result.lengths[0],
+            obs_count=int(result.obs_count[0]),
+            obs_mean=result.obs_mean[0],
+            obs_m2=result.obs_m2[0],
+        )
+        return all(r is not None for r in self._results)
+
+    def finish_iteration(self) -> dict[str, Any]:
+        """Tell the algorithm; returns this iteration's metrics row."""
+        metrics = self.algorithm.tell(self._results)
+        self._results = []
+        self.iteration += 1
+        self.episodes += metrics.pop("episodes")
+        self.env_steps += metrics.pop("env_steps")
+        self.best_return = metrics["best_return"]
+        self.last_mean_return = metrics["mean_return"]
+        self.elapsed_s = time.monotonic() - self.started_at
+        row = {
+            "iteration": self.iteration,
+            "episodes": self.episodes,
+            "env_steps": self.env_steps,
+            **metrics,
+            "elapsed_s": round(self.elapsed_s, 3),
+            "wall_time": round(time.time(), 3),
+        }
+        if self.budget_reached():
+            self.status = "finished"
+        return row
+
+    def budget_reached(self) -> bool:
+        budget = self.spec.config.budget
+        return any(
+            limit is not None and used >= limit
+            for limit, used in (
+                (budget.episodes, self.episodes),
+                (budget.env_steps, self.env_steps),
+                (budget.iterations, self.iteration),
+            )
+        )
+
+    def fail(self, reason: str) -> None:
+        self.status, self.reason = "failed", reason
+        if self.started_at is not None:
+            self.elapsed_s = time.monotonic() - self.started_at
+
+    def best_policy_arrays(self) -> dict[str, np.ndarray] | None:
+        best = self.algorithm.best()
+        if best is None:
+            return None
+        arrays = unflatten(self.spec.config.policy, self.info.obs_dim, self.info.act_dim, best.params)
+        return {
+            **arrays,
+            "obs_mean": best.obs_mean,
+            "obs_std": best.obs_std,
+            "act_low": self.info.act_low,
+            "act_high": self.info.act_high,
+            "mean_return": np.float64(best.mean_return),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        row = {
+            "id": self.spec.id,
+            "seed": self.spec.seed,
+            "config": self.spec.varied,
+            "status": self.status,
+            "iterations": self.iteration,
+            "episodes": self.episodes,
+            "env_steps": self.env_steps,
+            "best_return": self.best_return,
+            "final_mean_return": self.last_mean_return,
+            "elapsed_s": round(self.elapsed_s, 3),
+        }
+        if self.reason is not None:
+            row["reason"] = self.reason
+        return row
+
+
+def run_trials(trials: list[Trial], scheduler: Scheduler, rundir: RunDir, on_tick=lambda: None) -> None:
+    """Drive every trial to its budget (or failure)."""
+    by_id = {trial.spec.id: trial for trial in trials}
+    for trial in trials:
+        rundir.start_trial(trial.spec.id, trial.spec.config.model_dump(mode="json") | {"seed": trial.spec.seed})
+        _submit(trial, scheduler)
+    rundir.write_summary([t.summary() for t in trials])
+    last_summary = time.monotonic()
+    while any(trial.active for trial in trials):
+        for done in scheduler.wait(0.25):
+            trial = by_id[done.job_id.split("/", 1)[0]]
+            if not trial.active:
+                continue
+            if done.error is not None:
+                scheduler.cancel(trial.job_ids())
+                trial.fail(f"job {done.job_id}: {done.error}")
+                continue
+            if not trial.take(done.job_id, done.result):
+                continue
+            best_before = trial.best_return
+            rundir.append_metrics(trial.spec.id, trial.finish_iteration())
+            if trial.best_return != best_before:
+                rundir.save_policy(trial.spec.id, trial.best_policy_arrays())
+            if trial.active:
+                _submit(trial, scheduler)
+        on_tick()
+        if time.monotonic() - last_summary > SUMMARY_EVERY_S:
+            rundir.write_summary([t.summary() for t in trials])
+            last_summary = time.monotonic()
+    rundir.write_summary([t.summary() for t in trials])
+
+
+def _submit(trial: Trial, scheduler: Scheduler) -> None:
+    for position, (job_id, payload) in enumerate(trial.next_jobs()):
+        scheduler.submit(job_id, payload, protocol.RolloutResult, (trial.index, position))

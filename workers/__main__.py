@@ -1,0 +1,19 @@
+"""`python -m workers --connect ENDPOINT`: one worker process (what `choreograph worker` starts)."""
+
+import os
+
+# One BLAS/OpenMP thread per worker, fixed before numpy loads: reductions then always run in the
+# same order, and N workers on N cores do not oversubscribe them.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+
+from workers.worker import serve  # noqa: E402
+
+parser = argparse.ArgumentParser(prog="python -m workers")
+parser.add_argument("--connect", action="append", required=True)
+parser.add_argument("--wait", type=float, default=float("inf"), help="seconds to keep retrying the first connection")
+parser.add_argument("--parent-pid", type=int, default=None, help="exit when this process is no longer the parent")
+args = parser.parse_args()
+serve(args.connect, wait_s=args.wait, parent_pid=args.parent_pid)

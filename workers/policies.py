@@ -1,0 +1,94 @@
+"""Policies as flat parameter vectors, evaluated with plain numpy.
+
+A policy is fixed by its spec (the sweep file's `policy:` section) and the task's observation and
+action sizes. Its parameters travel as one flat float64 vector whose layout `layout()` defines, so
+an optimizer can treat it as a point in R^n and a worker can rebuild the same function from it.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PositiveInt
+
+
+class LinearPolicy(BaseModel):
+    """a = clip(W @ normalize(obs) + b)"""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    type: Literal["linear"] = "linear"
+
+
+class MlpPolicy(BaseModel):
+    """a = clip(W_k @ tanh(... tanh(W_0 @ normalize(obs) + b_0) ...) + b_k), clipped to the action bounds"""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    type: Literal["mlp"] = "mlp"
+    hidden: list[PositiveInt] = Field(default_factory=lambda: [64, 64], min_length=1, max_length=8)
+
+
+PolicySpec = Annotated[LinearPolicy | MlpPolicy, Field(discriminator="type")]
+
+
+def layout(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int) -> list[tuple[str, tuple[int, ...]]]:
+    """Names and shapes of the parameter arrays, in the order they are packed: `weights`, `bias`
+    for a linear policy; `weights0`, `bias0`, `weights1`, ... layer by layer for an MLP."""
+    sizes = [obs_dim, *getattr(spec, "hidden", []), act_dim]
+    pairs = list(zip(sizes[:-1], sizes[1:]))
+    shapes: list[tuple[str, tuple[int, ...]]] = []
+    for i, (fan_in, fan_out) in enumerate(pairs):
+        suffix = str(i) if len(pairs) > 1 else ""
+        shapes += [(f"weights{suffix}", (fan_out, fan_in)), (f"bias{suffix}", (fan_out,))]
+    return shapes
+
+
+def num_params(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int) -> int:
+    return sum(int(np.prod(shape)) for _, shape in layout(spec, obs_dim, act_dim))
+
+
+def unflatten(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int, theta: np.ndarray) -> dict[str, np.ndarray]:
+    """Split a flat vector into contiguous named arrays (contiguity keeps BLAS on one code path)."""
+    arrays, start = {}, 0
+    for name, shape in layout(spec, obs_dim, act_dim):
+        size = int(np.prod(shape))
+        arrays[name] = np.ascontiguousarray(theta[start : start + size].reshape(shape), dtype=np.float64)
+        start += size
+    if start != theta.size:
+        raise ValueError(f"policy expects {start} parameters, got {theta.size}")
+    return arrays
+
+
+class NumpyPolicy:
+    """The policy function a rollout calls once per step.
+
+    The observation normalizer is folded into the first layer (W' = W / std, b' = b - W' @ mean),
+    which saves a subtraction and a division per step and computes the same function.
+    """
+
+    def __init__(
+        self,
+        arrays: dict[str, np.ndarray],
+        obs_mean: np.ndarray,
+        obs_std: np.ndarray,
+        act_low: np.ndarray,
+        act_high: np.ndarray,
+    ):
+        ordered = list(arrays.values())  # layout order: weights, bias, weights, bias, ...
+        weights, biases = ordered[0::2], ordered[1::2]
+        w0 = np.ascontiguousarray(weights[0] / obs_std)
+        biases[0] = biases[0] - w0 @ obs_mean
+        weights[0] = w0
+        self._layers = list(zip(weights, biases))
+        self._low = np.asarray(act_low, dtype=np.float64)
+        self._high = np.asarray(act_high, dtype=np.float64)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = obs
+        for w, b in self._layers[:-1]:
+            x = np.tanh(w @ x + b)
+        w, b = self._layers[-1]
+        a = w @ x + b
+        np.minimum(a, self._high, out=a)
+        np.maximum(a, self._low, out=a)
+        return a

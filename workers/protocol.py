@@ -1,0 +1,202 @@
+"""The wire format between coordinator and workers: typed, versioned, no code on decode.
+
+A message is
+    b"CHOR" | u16 version | u32 header length | header (UTF-8 JSON) | array buffers
+The header names the message kind, its scalar fields and, for each array, its dtype and shape.
+Arrays are raw little-endian buffers laid end to end in the order the message type declares.
+`decode` checks every byte count, dtype, shape and field before anything reads the data, and
+raises `ProtocolError` (and nothing else) on bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from typing import ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from workers.policies import PolicySpec
+
+MAGIC = b"CHOR"
+VERSION = 1
+MAX_MESSAGE_BYTES = 64 * 2**20
+MAX_HEADER_BYTES = 64 * 2**10
+_PREFIX = struct.Struct("<4sHI")
+
+JobId = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_.:/-]+$")
+
+
+class ProtocolError(ValueError):
+    """A message that is not a well-formed, valid choreograph message."""
+
+
+class Message(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, arbitrary_types_allowed=True)
+    KIND: ClassVar[str]
+    ARRAYS: ClassVar[dict[str, tuple[str, int]]] = {}  # field -> (little-endian dtype, ndim)
+
+
+class RolloutJob(Message):
+    """Evaluate each row of `params` on the episodes seeded by the same row of `seeds`."""
+
+    KIND: ClassVar[str] = "rollout_job"
+    ARRAYS: ClassVar[dict[str, tuple[str, int]]] = {
+        "params": ("<f8", 2),
+        "obs_mean": ("<f8", 1),
+        "obs_std": ("<f8", 1),
+        "seeds": ("<i8", 2),
+    }
+    job_id: str = JobId
+    task: str = Field(max_length=100)
+    policy: PolicySpec
+    params: np.ndarray
+    obs_mean: np.ndarray
+    obs_std: np.ndarray
+    seeds: np.ndarray
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RolloutJob:
+        if self.params.shape[0] == 0 or self.params.shape[0] != self.seeds.shape[0]:
+            raise ValueError(
+                f"params {self.params.shape} and seeds {self.seeds.shape} need the same non-zero row count"
+            )
+        if self.seeds.shape[1] == 0 or (self.seeds < 0).any():
+            raise ValueError("each candidate needs at least one non-negative episode seed")
+        if self.obs_mean.shape != self.obs_std.shape:
+            raise ValueError(f"obs_mean {self.obs_mean.shape} and obs_std {self.obs_std.shape} differ in shape")
+        if not (np.isfinite(self.params).all() and np.isfinite(self.obs_mean).all()):
+            raise ValueError("params and obs_mean must be finite")
+        if not (np.isfinite(self.obs_std).all() and (self.obs_std > 0).all()):
+            raise ValueError("obs_std must be finite and positive")
+        return self
+
+
+class RolloutResult(Message):
+    """Per candidate (row) of a RolloutJob: episode returns and lengths, observation statistics."""
+
+    KIND: ClassVar[str] = "rollout_result"
+    ARRAYS: ClassVar[dict[str, tuple[str, int]]] = {
+        "returns": ("<f8", 2),
+        "lengths": ("<i8", 2),
+        "obs_count": ("<i8", 1),
+        "obs_mean": ("<f8", 2),
+        "obs_m2": ("<f8", 2),
+    }
+    job_id: str = JobId
+    worker: str = Field(max_length=200)
+    seconds: float = Field(ge=0)
+    returns: np.ndarray
+    lengths: np.ndarray
+    obs_count: np.ndarray
+    obs_mean: np.ndarray
+    obs_m2: np.ndarray
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RolloutResult:
+        rows = self.returns.shape[0]
+        if self.lengths.shape != self.returns.shape:
+            raise ValueError(f"lengths {self.lengths.shape} must match returns {self.returns.shape}")
+        if (
+            self.obs_count.shape != (rows,)
+            or self.obs_mean.shape[0] != rows
+            or self.obs_m2.shape != self.obs_mean.shape
+        ):
+            raise ValueError("observation statistics need one row per candidate")
+        if (self.lengths < 1).any() or (self.obs_count != self.lengths.sum(axis=1)).any():
+            raise ValueError("episode lengths must be positive and sum to obs_count")
+        if not (
+            np.isfinite(self.returns).all() and np.isfinite(self.obs_mean).all() and np.isfinite(self.obs_m2).all()
+        ):
+            raise ValueError("returns and observation statistics must be finite")
+        if (self.obs_m2 < 0).any():
+            raise ValueError("obs_m2 must be non-negative")
+        return self
+
+
+class JobError(Message):
+    """A job the worker could not run (bad job, or a failure inside the rollout)."""
+
+    KIND: ClassVar[str] = "job_error"
+    job_id: str = Field(max_length=200)
+    reason: str = Field(max_length=4000)
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {m.KIND: m for m in (RolloutJob, RolloutResult, JobError)}
+
+
+def encode(message: Message) -> bytes:
+    fields = message.model_dump(mode="json", exclude=set(message.ARRAYS))
+    buffers, descriptors = [], []
+    for name, (dtype, ndim) in message.ARRAYS.items():
+        array = np.ascontiguousarray(getattr(message, name), dtype=dtype)
+        if array.ndim != ndim:
+            raise ValueError(f"{message.KIND}.{name} must have {ndim} dimensions, has {array.ndim}")
+        descriptors.append([name, dtype, list(array.shape)])
+        buffers.append(array.tobytes())
+    header = json.dumps({"kind": message.KIND, "fields": fields, "arrays": descriptors}).encode()
+    return b"".join([_PREFIX.pack(MAGIC, VERSION, len(header)), header, *buffers])
+
+
+def decode(data: bytes, *expected: type[Message]) -> Message:
+    """Parse and validate one message; `expected` restricts the kinds accepted."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(f"message of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit")
+    if len(data) < _PREFIX.size:
+        raise ProtocolError(f"message of {len(data)} bytes is shorter than the {_PREFIX.size}-byte prefix")
+    magic, version, header_len = _PREFIX.unpack_from(data)
+    if magic != MAGIC:
+        raise ProtocolError("not a choreograph message (bad magic bytes)")
+    if version != VERSION:
+        raise ProtocolError(f"protocol version {version}, this side speaks {VERSION}")
+    if header_len > MAX_HEADER_BYTES or _PREFIX.size + header_len > len(data):
+        raise ProtocolError(f"header length {header_len} is out of bounds")
+    try:
+        header = json.loads(data[_PREFIX.size : _PREFIX.size + header_len])
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProtocolError(f"header is not UTF-8 JSON: {exc}") from None
+    if not isinstance(header, dict) or set(header) != {"kind", "fields", "arrays"}:
+        raise ProtocolError("header must be an object with exactly: kind, fields, arrays")
+    kind_type = MESSAGE_TYPES.get(header["kind"]) if isinstance(header["kind"], str) else None
+    if kind_type is None or (expected and kind_type not in expected):
+        wanted = ", ".join(m.KIND for m in expected or MESSAGE_TYPES.values())
+        raise ProtocolError(f"unexpected message kind {header['kind']!r}; expected {wanted}")
+    if not isinstance(header["fields"], dict) or set(header["fields"]) & set(kind_type.ARRAYS):
+        raise ProtocolError("fields must be an object that does not repeat array names")
+    arrays = _read_arrays(data, _PREFIX.size + header_len, header["arrays"], kind_type)
+    try:
+        return kind_type.model_validate({**header["fields"], **arrays})
+    except ValidationError as exc:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or kind_type.KIND}: {e['msg']}" for e in exc.errors())
+        raise ProtocolError(f"invalid {kind_type.KIND}: {problems}") from None
+
+
+def _read_arrays(data: bytes, offset: int, descriptors: object, kind_type: type[Message]) -> dict[str, np.ndarray]:
+    spec = kind_type.ARRAYS
+    if not isinstance(descriptors, list) or [d[0] if isinstance(d, list) and d else None for d in descriptors] != list(
+        spec
+    ):
+        raise ProtocolError(f"{kind_type.KIND} arrays must be, in order: {', '.join(spec) or 'none'}")
+    arrays = {}
+    for descriptor in descriptors:
+        if len(descriptor) != 3:
+            raise ProtocolError(f"array descriptor {descriptor!r} must be [name, dtype, shape]")
+        name, dtype, shape = descriptor
+        want_dtype, ndim = spec[name]
+        if dtype != want_dtype:
+            raise ProtocolError(f"array {name} has dtype {dtype!r}, expected {want_dtype!r}")
+        if not (
+            isinstance(shape, list) and len(shape) == ndim and all(type(n) is int and 0 <= n < 2**31 for n in shape)
+        ):
+            raise ProtocolError(f"array {name} shape {shape!r} must be {ndim} non-negative integers")
+        count = math.prod(shape)
+        nbytes = count * np.dtype(dtype).itemsize
+        if offset + nbytes > len(data):
+            raise ProtocolError(f"array {name} needs {nbytes} bytes, {len(data) - offset} remain")
+        arrays[name] = np.frombuffer(data, dtype=dtype, count=count, offset=offset).reshape(shape)
+        offset += nbytes
+    if offset != len(data):
+        raise ProtocolError(f"{len(data) - offset} trailing bytes after the arrays")
+    return arrays

@@ -1,0 +1,51 @@
+"""Episodes of a numpy policy in a MuJoCo task: returns, lengths and observation statistics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from workers.policies import NumpyPolicy
+from workers.tasks import Task
+
+
+@dataclass
+class Evaluation:
+    returns: np.ndarray  # (episodes,) float64
+    lengths: np.ndarray  # (episodes,) int64
+    obs_count: int  # observations the policy saw, over all episodes
+    obs_mean: np.ndarray  # (obs_dim,)
+    obs_m2: np.ndarray  # (obs_dim,) sum of squared deviations from obs_mean
+
+
+def run_episode(task: Task, policy: NumpyPolicy, seed: int, obs_buffer: np.ndarray) -> tuple[float, int]:
+    """One episode from `reset(seed=seed)` to termination or the time limit.
+
+    Observations the policy saw are written to `obs_buffer` rows [0, length).
+    """
+    env = task.env
+    obs, _ = env.reset(seed=int(seed))
+    total, max_steps = 0.0, task.info.max_episode_steps
+    for t in range(max_steps):
+        obs_buffer[t] = obs
+        obs, reward, terminated, _, _ = env.step(policy(obs))
+        total += reward
+        if terminated:
+            return total, t + 1
+    return total, max_steps
+
+
+def evaluate(task: Task, policy: NumpyPolicy, seeds: np.ndarray) -> Evaluation:
+    """One episode per seed, in order."""
+    max_steps, obs_dim = task.info.max_episode_steps, task.info.obs_dim
+    returns = np.zeros(len(seeds))
+    lengths = np.zeros(len(seeds), dtype=np.int64)
+    observations = np.empty((len(seeds) * max_steps, obs_dim))
+    used = 0
+    for i, seed in enumerate(seeds):
+        returns[i], lengths[i] = run_episode(task, policy, seed, observations[used:])
+        used += lengths[i]
+    seen = observations[:used]
+    mean = seen.mean(axis=0)
+    return Evaluation(returns, lengths, used, mean, ((seen - mean) ** 2).sum(axis=0))
