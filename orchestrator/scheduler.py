@@ -144,8 +144,11 @@ class Scheduler:
             _, worker_id, alive = event
             if alive and worker_id not in self._workers:
                 self._workers[worker_id] = _Worker(worker_id, next(self._order))
+                print(f"choreograph: worker {worker_id} joined ({len(self._workers)} connected)", file=sys.stderr)
             elif not alive and worker_id in self._workers:
-                for job_id in self._workers.pop(worker_id).jobs:
+                lost = self._workers.pop(worker_id).jobs
+                print(f"choreograph: worker {worker_id} left; {len(lost)} of its jobs go to others", file=sys.stderr)
+                for job_id in lost:
                     self._retry(job_id, f"worker {worker_id} left")
         elif kind == "reply":
             _, job_id, attempt, ok, payload = event

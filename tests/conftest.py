@@ -1,0 +1,66 @@
+"""Helpers shared by the tests: the real CLI in a subprocess, sweep files, run-dir readers."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+CLI = [sys.executable, "-m", "orchestrator.cli"]
+ROOT = Path(__file__).resolve().parents[1]
+CLOCK_FIELDS = ("elapsed_s", "wall_time")
+
+# Solved in a few CMA-ES iterations by a linear policy, and cheap to simulate.
+FAST_SWEEP = {
+    "name": "fast",
+    "algorithm": "cma_es",
+    "task": "InvertedPendulum-v5",
+    "policy": {"type": "linear"},
+    "seeds": [0, 1],
+    "budget": {"iterations": 6},
+    "params": {"popsize": 8, "sigma0": 0.5},
+}
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = 240) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "200"}
+    return subprocess.run([*CLI, *args], cwd=cwd or ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def popen_cli(*args: str, **kwargs) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen(
+        [*CLI, *args], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs
+    )
+
+
+@pytest.fixture
+def sweep_file(tmp_path: Path):
+    """Write a sweep file (FAST_SWEEP updated with the given keys) and return its path."""
+
+    def write(text: str | None = None, **keys) -> Path:
+        path = tmp_path / "sweep.yaml"
+        path.write_text(text if text is not None else yaml.safe_dump({**FAST_SWEEP, **keys}, sort_keys=False))
+        return path
+
+    return write
+
+
+def read_metrics(run_dir: Path, *, drop_clock: bool = True) -> dict[str, list[dict]]:
+    out = {}
+    for folder in sorted((run_dir / "trials").iterdir()):
+        rows = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines()]
+        out[folder.name] = [{k: v for k, v in r.items() if not (drop_clock and k in CLOCK_FIELDS)} for r in rows]
+    return out
+
+
+def read_summary(run_dir: Path) -> list[dict]:
+    return [
+        {k: v for k, v in row.items() if k not in CLOCK_FIELDS}
+        for row in json.loads((run_dir / "summary.json").read_text())["trials"]
+    ]

@@ -1,0 +1,133 @@
+"""Whole runs through the CLI: coordinator, local or external worker processes, real MuJoCo."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from orchestrator import local_workers, sweep
+from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.rundir import RunDir
+from orchestrator.scheduler import Scheduler
+from orchestrator.trials import Trial, run_trials
+from tests.conftest import popen_cli, read_metrics, read_summary, run_cli
+from workers import session
+
+
+def test_a_sweep_learns_and_leaves_a_complete_run_directory(sweep_file, tmp_path):
+    path = sweep_file(
+        seeds=[0, 1], budget={"iterations": 15}, params={"popsize": 16}, sweep={"grid": {"params.sigma0": [0.5, 1.0]}}
+    )
+    run_dir = tmp_path / "run"
+    result = run_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "best return" in result.stdout and str(run_dir) in result.stdout
+
+    summary = json.loads((run_dir / "summary.json").read_text())["trials"]
+    assert [row["id"] for row in summary] == ["c0-s0", "c0-s1", "c1-s0", "c1-s1"]
+    metrics = read_metrics(run_dir, drop_clock=False)
+    for row in summary:
+        rows = metrics[row["id"]]
+        assert row["status"] == "finished" and row["iterations"] == len(rows) == 15
+        assert row["episodes"] == rows[-1]["episodes"] == 15 * 16
+        assert set(rows[0]) == {
+            "iteration",
+            "episodes",
+            "env_steps",
+            "best_return",
+            "mean_return",
+            "std_return",
+            "sigma",
+            "elapsed_s",
+            "wall_time",
+        }
+        # InvertedPendulum pays 1 per step balanced, up to 1000: random linear policies get ~5-30.
+        assert rows[0]["mean_return"] < 100 and row["best_return"] >= 500, rows
+        assert row["best_return"] == max(r["best_return"] for r in rows) == rows[-1]["best_return"]
+        policy = np.load(run_dir / "trials" / row["id"] / "best_policy.npz", allow_pickle=False)
+        assert policy["weights"].shape == (1, 4) and policy["bias"].shape == (1,)
+        assert policy["obs_mean"].shape == policy["obs_std"].shape == (4,)
+        assert float(policy["mean_return"]) == row["best_return"]
+    assert "params.sigma0:" in (run_dir / "sweep.yaml").read_text()
+    assert "sigma0: 1.0" in (run_dir / "trials" / "c1-s0" / "config.yaml").read_text()
+
+    status = run_cli("status", str(run_dir))
+    assert status.returncode == 0 and "c1-s1" in status.stdout and "finished" in status.stdout
+
+
+def test_same_numbers_with_one_and_with_two_workers(sweep_file, tmp_path):
+    path = sweep_file(seeds=[0, 1, 2], params={"popsize": 8, "eval_episodes": 2})
+    for workers in ("1", "2"):
+        result = run_cli("run", str(path), "--workers", workers, "--run-dir", str(tmp_path / workers))
+        assert result.returncode == 0, result.stdout + result.stderr
+    assert read_metrics(tmp_path / "1") == read_metrics(tmp_path / "2")
+    assert read_summary(tmp_path / "1") == read_summary(tmp_path / "2")
+
+
+def _worker_child(supervisor_pid: int, timeout_s: float = 30) -> int:
+    children = Path(f"/proc/{supervisor_pid}/task/{supervisor_pid}/children")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        pids = children.read_text().split()
+        if pids:
+            return int(pids[0])
+        time.sleep(0.1)
+    raise AssertionError("the worker supervisor started no worker")
+
+
+def test_external_workers_serve_a_workers_0_run_and_one_is_killed_mid_run(sweep_file, tmp_path):
+    path = sweep_file(seeds=[0, 1], budget={"iterations": 10}, params={"popsize": 8, "eval_episodes": 3})
+    reference = run_cli("run", str(path), "--workers", "1", "--run-dir", str(tmp_path / "reference"))
+    assert reference.returncode == 0, reference.stdout + reference.stderr
+
+    endpoint = _free_loopback_endpoint()
+    run_dir = tmp_path / "killed"
+    coordinator = popen_cli("run", str(path), "--workers", "0", "--listen", endpoint, "--run-dir", str(run_dir))
+    supervisors = [popen_cli("worker", "--connect", endpoint, "--procs", "1") for _ in range(2)]
+    try:
+        victim = _worker_child(supervisors[0].pid)
+        first = run_dir / "trials" / "c0-s0" / "metrics.jsonl"
+        deadline = time.monotonic() + 120
+        while not (first.exists() and len(first.read_text().splitlines()) >= 2) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(victim, signal.SIGKILL)
+        assert coordinator.poll() is None, "the run ended before the worker was killed"
+        output, _ = coordinator.communicate(timeout=180)
+        assert coordinator.returncode == 0, output
+        assert "left; " in output
+    finally:
+        for proc in [coordinator, *supervisors]:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in supervisors:
+            proc.wait(timeout=20)
+    assert read_metrics(run_dir) == read_metrics(tmp_path / "reference")
+    assert read_summary(run_dir) == read_summary(tmp_path / "reference")
+    assert all(row["status"] == "finished" for row in read_summary(run_dir))
+
+
+def test_a_job_failing_inside_a_worker_fails_its_trial_only(sweep_file, tmp_path):
+    trials = [Trial(spec, i) for i, spec in enumerate(sweep.load(sweep_file(seeds=[0, 1])).trials)]
+    broken = trials[0]
+    # A parameter vector the worker cannot map onto the task's policy: the rollout itself fails.
+    broken.algorithm = type(broken.algorithm)(broken.spec.params, 7, broken.info.obs_dim, 0)
+    endpoint = _free_loopback_endpoint()
+    zsession = zenoh.open(session.config("peer", listen=[endpoint]))
+    procs = local_workers.spawn(1, endpoint, wait_s=30)
+    rundir = RunDir.create(tmp_path / "run", {})
+    try:
+        run_trials(trials, Scheduler(zsession), rundir)
+    finally:
+        local_workers.stop(procs)
+        zsession.close()
+        rundir.close()
+    failed, fine = read_summary(tmp_path / "run")
+    assert failed["status"] == "failed" and "needs 5 parameters" in failed["reason"]
+    assert fine["status"] == "finished" and fine["iterations"] == 6
+    assert procs[0].returncode in (0, -signal.SIGTERM)  # it ran on until stopped

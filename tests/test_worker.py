@@ -1,0 +1,110 @@
+"""Real worker processes behind a real Zenoh session, driven through the scheduler."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from orchestrator import local_workers
+from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.scheduler import Scheduler
+from workers import protocol, session
+from workers.policies import LinearPolicy, NumpyPolicy, unflatten
+from workers.rollout import evaluate
+from workers.tasks import Task
+
+
+@pytest.fixture
+def cluster(request):
+    """A coordinator session with a scheduler and N local worker processes (N from the marker)."""
+    count = getattr(request, "param", 1)
+    endpoint = _free_loopback_endpoint()
+    zsession = zenoh.open(session.config("peer", listen=[endpoint]))
+    scheduler = Scheduler(zsession, job_timeout_s=60)
+    procs = local_workers.spawn(count, endpoint, wait_s=30)
+    deadline = time.monotonic() + 60
+    while scheduler.workers < count and time.monotonic() < deadline:
+        scheduler.wait(0.1)
+    assert scheduler.workers == count
+    yield scheduler, procs
+    local_workers.stop(procs)
+    zsession.close()
+
+
+def hopper_job(job_id: str, seed: int = 3) -> protocol.RolloutJob:
+    rng = np.random.default_rng(seed)
+    return protocol.RolloutJob(
+        job_id=job_id,
+        task="Hopper-v5",
+        policy=LinearPolicy(),
+        params=rng.normal(scale=0.3, size=(2, 36)),
+        obs_mean=rng.normal(size=11),
+        obs_std=rng.uniform(0.5, 2, size=11),
+        seeds=np.array([[1, 2], [3, 4]]),
+    )
+
+
+def collect(scheduler: Scheduler, count: int, timeout_s: float = 60) -> dict[str, object]:
+    done, deadline = {}, time.monotonic() + timeout_s
+    while len(done) < count and time.monotonic() < deadline:
+        done.update({c.job_id: c for c in scheduler.wait(0.2)})
+    assert len(done) == count, f"only {sorted(done)} completed"
+    return done
+
+
+def test_worker_result_equals_a_local_evaluation_bit_for_bit(cluster):
+    scheduler, _ = cluster
+    job = hopper_job("a")
+    scheduler.submit("a", protocol.encode(job), protocol.RolloutResult, (0,))
+    result = collect(scheduler, 1)["a"].result
+    task = Task("Hopper-v5")
+    info = task.info
+    for row, (theta, seeds) in enumerate(zip(job.params, job.seeds)):
+        policy = NumpyPolicy(
+            unflatten(LinearPolicy(), 11, 3, theta), job.obs_mean, job.obs_std, info.act_low, info.act_high
+        )
+        local = evaluate(task, policy, seeds)
+        assert np.array_equal(result.returns[row], local.returns)
+        assert np.array_equal(result.lengths[row], local.lengths)
+        assert result.obs_count[row] == local.obs_count
+        assert np.array_equal(result.obs_mean[row], local.obs_mean)
+
+
+def test_bad_jobs_get_error_replies_and_the_worker_stays_up(cluster):
+    scheduler, procs = cluster
+    wrong_size = hopper_job("wrong").model_copy(update={"params": np.zeros((2, 5))})
+    scheduler.submit("garbage", b"\x80\x04\x95pickle, no thanks", protocol.RolloutResult, (0,))
+    scheduler.submit("oversized", b"CHOR" + b"\0" * (protocol.MAX_MESSAGE_BYTES + 1), protocol.RolloutResult, (1,))
+    scheduler.submit("wrong", protocol.encode(wrong_size), protocol.RolloutResult, (2,))
+    scheduler.submit("good", protocol.encode(hopper_job("good")), protocol.RolloutResult, (3,))
+    done = collect(scheduler, 4)
+    assert "rejected message: not a choreograph message" in done["garbage"].error
+    assert "exceeds the" in done["oversized"].error
+    assert "needs 36 parameters" in done["wrong"].error
+    assert done["good"].error is None and done["good"].result.returns.shape == (2, 2)
+    assert procs[0].poll() is None
+
+
+@pytest.mark.parametrize("cluster", [2], indirect=True)
+def test_jobs_of_a_killed_worker_go_to_the_other(cluster):
+    scheduler, procs = cluster
+    jobs = {f"j{i}": hopper_job(f"j{i}", seed=i) for i in range(12)}
+    for i, (job_id, job) in enumerate(jobs.items()):
+        scheduler.submit(job_id, protocol.encode(job), protocol.RolloutResult, (i,))
+    scheduler.wait(0.05)
+    os.kill(procs[0].pid, signal.SIGKILL)
+    done = collect(scheduler, len(jobs))
+    reference = Task("Hopper-v5")
+    for job_id, job in jobs.items():
+        assert done[job_id].error is None
+        info = reference.info
+        policy = NumpyPolicy(
+            unflatten(LinearPolicy(), 11, 3, job.params[0]), job.obs_mean, job.obs_std, info.act_low, info.act_high
+        )
+        assert np.array_equal(done[job_id].result.returns[0], evaluate(reference, policy, job.seeds[0]).returns)
+    assert scheduler.workers == 1
