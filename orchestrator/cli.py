@@ -15,7 +15,7 @@ from rich.console import Console
 
 from orchestrator.errors import UserError
 
-console = Console()
+console = Console(width=None if sys.stdout.isatty() else 140)  # log files get whole table rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,6 +112,7 @@ def _run(args: argparse.Namespace) -> int:
     except zenoh.ZError as exc:
         raise UserError(f"--listen {listen}: cannot listen there: {exc}") from None
     procs: list[subprocess.Popen] = []
+    worker_log = None
     rundir = RunDir.create(args.run_dir or default_path(plan.trials[0].config.name), plan.resolved)
     console.print(
         f"choreograph: {len(trials)} trials of {args.sweep}; coordinator on [bold]{listen}[/bold]; "
@@ -121,7 +122,9 @@ def _run(args: argparse.Namespace) -> int:
     interrupted = False
     try:
         scheduler = Scheduler(zsession)
-        procs = local_workers.spawn(args.workers, local, wait_s=60)
+        # Their output goes to a file: several processes writing to one terminal garble the live table.
+        worker_log = open(rundir.path / "workers.log", "ab")
+        procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
         with Progress(trials, scheduler, listen, console) as progress:
             run_trials(trials, scheduler, rundir, on_tick=progress.tick)
     except KeyboardInterrupt:
@@ -132,6 +135,8 @@ def _run(args: argparse.Namespace) -> int:
         rundir.write_summary([t.summary() for t in trials])
     finally:
         local_workers.stop(procs)
+        if worker_log is not None:
+            worker_log.close()
         zsession.close()
         rundir.close()
     rows = [t.summary() for t in trials]

@@ -6,13 +6,15 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from typing import IO
 
 
-def spawn(count: int, endpoint: str, *, wait_s: float | None = None) -> list[subprocess.Popen]:
+def spawn(count: int, endpoint: str, *, wait_s: float | None = None, log: IO | None = None) -> list[subprocess.Popen]:
+    """`log`: where the workers' output goes (default: inherited)."""
     command = [sys.executable, "-m", "workers", "--connect", endpoint, "--parent-pid", str(os.getpid())]
     if wait_s is not None:
         command += ["--wait", str(wait_s)]
-    return [subprocess.Popen(command, stdin=subprocess.DEVNULL) for _ in range(count)]
+    return [subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=log) for _ in range(count)]
 
 
 def stop(procs: list[subprocess.Popen], grace_s: float = 3.0) -> None:

@@ -34,9 +34,9 @@ def _budget_used(trial: Trial) -> float:
 
 
 class Progress:
-    def __init__(self, trials: list[Trial], scheduler: Scheduler, endpoint: str, console: Console | None = None):
+    def __init__(self, trials: list[Trial], scheduler: Scheduler, endpoint: str, console: Console):
         self.trials, self.scheduler, self.endpoint = trials, scheduler, endpoint
-        self.console = console or Console()
+        self.console = console
         self.started = time.monotonic()
         self._last = 0.0
         self._reported: set[str] = set()
@@ -86,7 +86,6 @@ class Progress:
         for column in ("trial", "config", "seed", "status", "iter", "budget", "best return", "steps/s"):
             table.add_column(column, justify="right" if column not in ("trial", "config", "status") else "left")
         for t in self.trials:
-            rate = t.env_steps / t.elapsed_s if t.elapsed_s else 0.0
             table.add_row(
                 t.spec.id,
                 t.spec.label,
@@ -95,7 +94,7 @@ class Progress:
                 str(t.iteration),
                 f"{_budget_used(t):.0%}",
                 _fmt(t.best_return),
-                f"{rate:,.0f}",
+                f"{t.steps_per_s:,.0f}",
             )
         return Group(head, table)
 

@@ -40,6 +40,7 @@ class Trial:
         self.last_mean_return: float | None = None
         self.started_at: float | None = None
         self.elapsed_s = 0.0
+        self.steps_per_s = 0.0  # over the last iteration
         self._results: list[Evaluated | None] = []
 
     @property
@@ -88,10 +89,13 @@ class Trial:
         self._results = []
         self.iteration += 1
         self.episodes += metrics.pop("episodes")
-        self.env_steps += metrics.pop("env_steps")
+        steps = metrics.pop("env_steps")
+        self.env_steps += steps
         self.best_return = metrics["best_return"]
         self.last_mean_return = metrics["mean_return"]
-        self.elapsed_s = time.monotonic() - self.started_at
+        elapsed = time.monotonic() - self.started_at
+        self.steps_per_s = steps / max(elapsed - self.elapsed_s, 1e-9)
+        self.elapsed_s = elapsed
         row = {
             "iteration": self.iteration,
             "episodes": self.episodes,

@@ -1,0 +1,253 @@
+"""CMA-ES throughput on Hopper-v5: how much of two cores a real run uses, and what the rollout loop
+costs over raw MuJoCo physics. Prints both ratios (medians of alternated repeats) in one go.
+
+    .venv/bin/python benchmarks/cma_throughput.py     # or: make bench   (about 4 minutes on 2 cores)
+
+1. utilization = run env-steps/s / (2 x bare env-steps/s)
+   run:  `choreograph run --workers 2` on a 4-seed sweep; env steps from summary.json over the
+         window from the moment both workers serve (their stderr line) to the last metrics.jsonl
+         row, so neither coordinator nor worker start-up counts.
+   bare: the same CmaEs for the same seeds and budget, ask -> evaluate -> tell in this process.
+2. rollout / raw = run_episode env-steps/s / env-steps/s of mj_step(nstep=frame_skip) replaying
+   the same actions from the same env.reset(seed) states (checked to end in the same qpos); both
+   loops include their resets.
+"""
+
+import os
+
+_CLI_ENV = dict(os.environ)  # the CLI runs as a user would start it, not with this process's settings
+# As in workers/__main__.py: one BLAS thread, fixed before numpy loads, so the bare loop matches a worker.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from functools import partial  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from algorithms.base import Evaluated  # noqa: E402
+from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
+from workers.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
+from workers.rollout import evaluate, run_episode  # noqa: E402
+from workers.tasks import Task  # noqa: E402
+
+TASK = "Hopper-v5"
+POLICY = LinearPolicy()
+PARAMS = CmaEsParams(popsize=16, eval_episodes=1)
+SEEDS = [0, 1, 2, 3]  # four trials, so the two workers always have a trial with jobs to run
+EPISODES = 320  # per seed: a run takes ~20-30 s on 2 cores
+WORKERS = 2
+REPEATS = 3
+RAW_STEPS = 60_000  # env steps of each rollout / raw measurement
+
+SWEEP = f"""\
+name: cma-throughput
+algorithm: cma_es
+task: {TASK}
+policy: {{type: linear}}
+seeds: {SEEDS}
+budget: {{episodes: {EPISODES}}}
+params: {{popsize: {PARAMS.popsize}, eval_episodes: {PARAMS.eval_episodes}}}
+"""
+
+
+def machine() -> str:
+    cpuinfo = Path("/proc/cpuinfo").read_text()
+    model = next((line.split(":", 1)[1].strip() for line in cpuinfo.splitlines() if line.startswith("model name")), "?")
+    return (
+        f"nproc {len(os.sched_getaffinity(0))}, {model}; Python {platform.python_version()}, "
+        f"mujoco {mujoco.__version__}, numpy {np.__version__}"
+    )
+
+
+def cli_run(sweep: Path, run_dir: Path) -> dict:
+    command = [str(Path(sys.executable).with_name("choreograph")), "run", str(sweep), "--workers", str(WORKERS)]
+    proc = subprocess.Popen(
+        [*command, "--run-dir", str(run_dir)],
+        env=_CLI_ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,  # the workers inherit it: their "serving" line marks their start
+        text=True,
+    )
+    output, ready = [], []
+    for line in proc.stdout:
+        output.append(line)
+        if line.startswith("worker ") and " serving " in line:
+            ready.append(time.time())
+    if proc.wait() != 0:
+        sys.exit(f"choreograph run failed ({proc.returncode}):\n{''.join(output[-40:])}")
+    summary = json.loads((run_dir / "summary.json").read_text())["trials"]
+    starts, ends = [], []
+    for trial in summary:
+        rows = (run_dir / "trials" / trial["id"] / "metrics.jsonl").read_text().splitlines()
+        first, last = json.loads(rows[0]), json.loads(rows[-1])
+        starts.append(first["wall_time"] - first["elapsed_s"])
+        ends.append(last["wall_time"])
+    begin = max([min(starts), *ready[-WORKERS:]])
+    return {
+        "steps": {t["seed"]: t["env_steps"] for t in summary},
+        "seconds": max(ends) - begin,
+        "startup": begin - min(starts),
+    }
+
+
+def bare_loop(task: Task) -> dict:
+    info = task.info
+    steps, seconds, best = {}, 0.0, None
+    for seed in SEEDS:
+        algorithm = CmaEs(PARAMS, num_params(POLICY, info.obs_dim, info.act_dim), info.obs_dim, seed)
+        episodes = steps[seed] = 0
+        started = time.perf_counter()
+        while episodes < EPISODES:
+            results = []
+            for request in algorithm.ask():
+                arrays = unflatten(POLICY, info.obs_dim, info.act_dim, request.params)
+                policy = NumpyPolicy(arrays, request.obs_mean, request.obs_std, info.act_low, info.act_high)
+                e = evaluate(task, policy, request.seeds)
+                results.append(Evaluated(e.returns, e.lengths, e.obs_count, e.obs_mean, e.obs_m2))
+            metrics = algorithm.tell(results)
+            episodes += metrics["episodes"]
+            steps[seed] += metrics["env_steps"]
+        seconds += time.perf_counter() - started
+        if seed == SEEDS[0]:
+            best = algorithm.best()
+    return {"steps": steps, "seconds": seconds, "best": best}
+
+
+class _Recorder:
+    def __init__(self, policy):
+        self.policy, self.actions = policy, []
+
+    def __call__(self, obs):
+        action = self.policy(obs)
+        self.actions.append(action.copy())
+        return action
+
+
+def record_episodes(task: Task, policy: NumpyPolicy) -> tuple[list[int], list[np.ndarray], list[np.ndarray]]:
+    """Seeds 0, 1, ... until RAW_STEPS env steps: each episode's actions and final qpos."""
+    buffer = np.empty((task.info.max_episode_steps, task.info.obs_dim))
+    seeds, actions, finals, total = [], [], [], 0
+    while total < RAW_STEPS:
+        recorder = _Recorder(policy)
+        _, length = run_episode(task, recorder, len(seeds), buffer)
+        seeds.append(len(seeds))
+        actions.append(np.array(recorder.actions))
+        finals.append(task.env.data.qpos.copy())
+        total += length
+    return seeds, actions, finals
+
+
+def rollout_loop(task: Task, policy: NumpyPolicy, seeds: list[int]) -> tuple[float, list[int]]:
+    buffer = np.empty((task.info.max_episode_steps, task.info.obs_dim))
+    started = time.perf_counter()
+    lengths = [run_episode(task, policy, seed, buffer)[1] for seed in seeds]
+    return time.perf_counter() - started, lengths
+
+
+def raw_loop(task: Task, seeds: list[int], actions: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
+    env = task.env
+    model, data, frame_skip = env.model, env.data, env.frame_skip
+    finals = []
+    started = time.perf_counter()
+    for seed, episode in zip(seeds, actions):
+        env.reset(seed=seed)
+        for action in episode:
+            data.ctrl[:] = action
+            mujoco.mj_step(model, data, nstep=frame_skip)
+        finals.append(data.qpos.copy())
+    return time.perf_counter() - started, finals
+
+
+def alternate(repeat: int, *measures):
+    """Results in argument order; odd repeats run them in reverse, so drifting load hits all alike."""
+    results = [None] * len(measures)
+    for i in range(len(measures)) if repeat % 2 == 0 else reversed(range(len(measures))):
+        results[i] = measures[i]()
+    return results
+
+
+def main() -> None:
+    began = time.perf_counter()
+    print(f"machine: {machine()}")
+    task = Task(TASK)
+    info = task.info
+    runs, bares, rollouts, raws = [], [], [], []
+    with tempfile.TemporaryDirectory(prefix="cma-throughput-") as tmp:
+        sweep = Path(tmp) / "sweep.yaml"
+        sweep.write_text(SWEEP)
+        for repeat in range(REPEATS):
+            run_dir = Path(tmp) / f"run{repeat}"
+            run, bare = alternate(repeat, partial(cli_run, sweep, run_dir), partial(bare_loop, task))
+            runs.append(run)
+            bares.append(bare)
+            if repeat == 0:  # a fixed, realistic policy: the first seed's best (the same in every repeat)
+                best = bare["best"]
+                arrays = unflatten(POLICY, info.obs_dim, info.act_dim, best.params)
+                policy = NumpyPolicy(arrays, best.obs_mean, best.obs_std, info.act_low, info.act_high)
+                seeds, actions, finals = record_episodes(task, policy)
+            rollout, raw = alternate(
+                repeat, partial(rollout_loop, task, policy, seeds), partial(raw_loop, task, seeds, actions)
+            )
+            rollouts.append(rollout)
+            raws.append(raw)
+    lengths = [len(a) for a in actions]
+    raw_steps = sum(lengths)
+    same_work = all(r["steps"] == b["steps"] for r, b in zip(runs, bares))
+    same_states = all(rl[1] == lengths for rl in rollouts) and all(
+        np.array_equal(np.stack(rw[1]), np.stack(finals)) for rw in raws
+    )
+
+    run_rate = [sum(r["steps"].values()) / r["seconds"] for r in runs]
+    bare_rate = [sum(b["steps"].values()) / b["seconds"] for b in bares]
+    utilization = [r / (WORKERS * b) for r, b in zip(run_rate, bare_rate)]
+    rollout_rate = [raw_steps / s for s, _ in rollouts]
+    raw_rate = [raw_steps / s for s, _ in raws]
+    loop_ratio = [a / b for a, b in zip(rollout_rate, raw_rate)]
+
+    def table(title, header, columns, formats):
+        print(f"\n{title}")
+        print("  ".join(f"{h:>12}" for h in header))
+        rows = [[str(i + 1), *values] for i, values in enumerate(zip(*columns))]
+        rows.append(["median", *(statistics.median(c) for c in columns)])
+        for label, *values in rows:
+            print("  ".join([f"{label:>12}", *(f"{v:>12{f}}" for v, f in zip(values, formats))]))
+
+    total_steps = sum(runs[0]["steps"].values())
+    table(
+        f"1. utilization: {TASK}, linear, CMA-ES popsize {PARAMS.popsize}, seeds {SEEDS}, {EPISODES} episodes "
+        f"each ({total_steps:,} env steps in all; identical in run and bare loop: {'yes' if same_work else 'NO'})",
+        ["repeat", "start-up s", "run s", "run steps/s", "bare s", "bare steps/s", "utilization"],
+        [
+            [r["startup"] for r in runs],
+            [r["seconds"] for r in runs],
+            run_rate,
+            [b["seconds"] for b in bares],
+            bare_rate,
+            utilization,
+        ],
+        [".2f", ".2f", ",.0f", ".2f", ",.0f", ".3f"],
+    )
+    print("   start-up s: trial start to both workers serving (excluded from run s)")
+    table(
+        f"2. rollout loop vs raw mj_step: {TASK}, frame_skip {task.env.frame_skip}, {len(seeds)} episodes, "
+        f"{raw_steps:,} env steps (same states in both: {'yes' if same_states else 'NO'})",
+        ["repeat", "rollout s", "rollout st/s", "raw s", "raw steps/s", "rollout/raw"],
+        [[s for s, _ in rollouts], rollout_rate, [s for s, _ in raws], raw_rate, loop_ratio],
+        [".2f", ",.0f", ".2f", ",.0f", ".3f"],
+    )
+    print(f"\nutilization  (median) {statistics.median(utilization):.3f}   target >= 0.9")
+    print(f"rollout/raw  (median) {statistics.median(loop_ratio):.3f}   target >= 0.8")
+    print(f"total time {time.perf_counter() - began:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
