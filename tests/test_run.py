@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zenoh
 
 from orchestrator import local_workers, sweep
@@ -81,7 +82,8 @@ def _worker_child(supervisor_pid: int, timeout_s: float = 30) -> int:
     raise AssertionError("the worker supervisor started no worker")
 
 
-def test_external_workers_serve_a_workers_0_run_and_one_is_killed_mid_run(sweep_file, tmp_path):
+@pytest.mark.parametrize("fault", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "frozen"])
+def test_external_workers_serve_a_workers_0_run_and_one_fails_mid_run(sweep_file, tmp_path, fault):
     path = sweep_file(seeds=[0, 1], budget={"iterations": 10}, params={"popsize": 8, "eval_episodes": 3})
     reference = run_cli("run", str(path), "--workers", "1", "--run-dir", str(tmp_path / "reference"))
     assert reference.returncode == 0, reference.stdout + reference.stderr
@@ -96,12 +98,14 @@ def test_external_workers_serve_a_workers_0_run_and_one_is_killed_mid_run(sweep_
         deadline = time.monotonic() + 120
         while not (first.exists() and len(first.read_text().splitlines()) >= 2) and time.monotonic() < deadline:
             time.sleep(0.05)
-        os.kill(victim, signal.SIGKILL)
+        os.kill(victim, fault)  # a frozen worker is noticed when its 3 s lease runs out
         assert coordinator.poll() is None, "the run ended before the worker was killed"
         output, _ = coordinator.communicate(timeout=180)
         assert coordinator.returncode == 0, output
         assert "left; " in output
     finally:
+        if fault == signal.SIGSTOP:
+            os.kill(victim, signal.SIGCONT)
         for proc in [coordinator, *supervisors]:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
