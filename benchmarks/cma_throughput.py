@@ -5,8 +5,8 @@ costs over raw MuJoCo physics. Prints both ratios (medians of alternated repeats
 
 1. utilization = run env-steps/s / (2 x bare env-steps/s)
    run:  `choreograph run --workers 2` on a 4-seed sweep; env steps from summary.json over the
-         window from the moment both workers serve (their stderr line) to the last metrics.jsonl
-         row, so neither coordinator nor worker start-up counts.
+         window from the coordinator's "(2 connected)" line to the last metrics.jsonl row, so
+         neither coordinator nor worker start-up counts (without that line: from the trials' start).
    bare: the same CmaEs for the same seeds and budget, ask -> evaluate -> tell in this process.
 2. rollout / raw = run_episode env-steps/s / env-steps/s of mj_step(nstep=frame_skip) replaying
    the same actions from the same env.reset(seed) states (checked to end in the same qpos); both
@@ -22,6 +22,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import json  # noqa: E402
 import platform  # noqa: E402
+import re  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -47,6 +48,7 @@ EPISODES = 320  # per seed: a run takes ~20-30 s on 2 cores
 WORKERS = 2
 REPEATS = 3
 RAW_STEPS = 60_000  # env steps of each rollout / raw measurement
+CONNECTED = re.compile(r"\((\d+) connected\)")  # the scheduler's line as each worker joins
 
 SWEEP = f"""\
 name: cma-throughput
@@ -64,7 +66,7 @@ def machine() -> str:
     model = next((line.split(":", 1)[1].strip() for line in cpuinfo.splitlines() if line.startswith("model name")), "?")
     return (
         f"nproc {len(os.sched_getaffinity(0))}, {model}; Python {platform.python_version()}, "
-        f"mujoco {mujoco.__version__}, numpy {np.__version__}"
+        f"mujoco {mujoco.__version__}, numpy {np.__version__}; load average {os.getloadavg()[0]:.2f} at start"
     )
 
 
@@ -74,16 +76,19 @@ def cli_run(sweep: Path, run_dir: Path) -> dict:
         [*command, "--run-dir", str(run_dir)],
         env=_CLI_ENV,
         stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,  # the workers inherit it: their "serving" line marks their start
+        stderr=subprocess.STDOUT,
         text=True,
     )
-    output, ready = [], []
+    output, ready = [], None
     for line in proc.stdout:
         output.append(line)
-        if line.startswith("worker ") and " serving " in line:
-            ready.append(time.time())
+        joined = CONNECTED.search(line)
+        if ready is None and joined and int(joined.group(1)) >= WORKERS:
+            ready = time.time()
     if proc.wait() != 0:
-        sys.exit(f"choreograph run failed ({proc.returncode}):\n{''.join(output[-40:])}")
+        log = run_dir / "workers.log"  # gone with the temporary directory once this exits
+        workers = f"\nworkers.log:\n{log.read_text()[-3000:]}" if log.exists() else ""
+        sys.exit(f"choreograph run failed ({proc.returncode}):\n{''.join(output[-40:])}{workers}")
     summary = json.loads((run_dir / "summary.json").read_text())["trials"]
     starts, ends = [], []
     for trial in summary:
@@ -91,11 +96,11 @@ def cli_run(sweep: Path, run_dir: Path) -> dict:
         first, last = json.loads(rows[0]), json.loads(rows[-1])
         starts.append(first["wall_time"] - first["elapsed_s"])
         ends.append(last["wall_time"])
-    begin = max([min(starts), *ready[-WORKERS:]])
+    begin = min(starts) if ready is None else ready
     return {
         "steps": {t["seed"]: t["env_steps"] for t in summary},
         "seconds": max(ends) - begin,
-        "startup": begin - min(starts),
+        "startup": float("nan") if ready is None else ready - min(starts),
     }
 
 
@@ -236,7 +241,7 @@ def main() -> None:
         ],
         [".2f", ".2f", ",.0f", ".2f", ",.0f", ".3f"],
     )
-    print("   start-up s: trial start to both workers serving (excluded from run s)")
+    print(f"   start-up s: trials' start to {WORKERS} workers connected, not in run s (nan: no such line)")
     table(
         f"2. rollout loop vs raw mj_step: {TASK}, frame_skip {task.env.frame_skip}, {len(seeds)} episodes, "
         f"{raw_steps:,} env steps (same states in both: {'yes' if same_states else 'NO'})",

@@ -6,7 +6,6 @@ import argparse
 import os
 import signal
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -111,40 +110,57 @@ def _run(args: argparse.Namespace) -> int:
         zsession = zenoh.open(session.config("peer", listen=[listen]))
     except zenoh.ZError as exc:
         raise UserError(f"--listen {listen}: cannot listen there: {exc}") from None
-    procs: list[subprocess.Popen] = []
-    worker_log = None
-    rundir = RunDir.create(args.run_dir or default_path(plan.trials[0].config.name), plan.resolved)
+    try:
+        rundir = RunDir.create(args.run_dir or default_path(plan.trials[0].config.name), plan.resolved)
+    except UserError:
+        zsession.close()
+        raise
     console.print(
         f"choreograph: {len(trials)} trials of {args.sweep}; coordinator on [bold]{listen}[/bold]; "
         f"results in {rundir.path}",
         highlight=False,
     )
-    interrupted = False
+    scheduler = Scheduler(zsession)
+    # Worker output goes to a file: several processes writing to one terminal garble the live table.
+    worker_log = open(rundir.path / "workers.log", "ab")
+    procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
+    outcome = None
     try:
-        scheduler = Scheduler(zsession)
-        # Their output goes to a file: several processes writing to one terminal garble the live table.
-        worker_log = open(rundir.path / "workers.log", "ab")
-        procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
         with Progress(trials, scheduler, listen, console) as progress:
-            run_trials(trials, scheduler, rundir, on_tick=progress.tick)
+
+            def tick() -> None:
+                progress.tick()
+                if procs and scheduler.workers == 0 and all(proc.poll() is not None for proc in procs):
+                    raise _WorkersExited
+
+            run_trials(trials, scheduler, rundir, on_tick=tick)
     except KeyboardInterrupt:
-        interrupted = True
+        outcome = "interrupted"
+    except _WorkersExited:
+        outcome = f"all local workers exited and none other is connected; see {rundir.path / 'workers.log'}"
+    finally:
+        local_workers.stop(procs)
+        worker_log.close()
+        zsession.close()
+    if outcome is not None:
         for trial in trials:
             if trial.active:
                 trial.status = "interrupted"
         rundir.write_summary([t.summary() for t in trials])
-    finally:
-        local_workers.stop(procs)
-        if worker_log is not None:
-            worker_log.close()
-        zsession.close()
-        rundir.close()
+    rundir.close()
     rows = [t.summary() for t in trials]
     console.print(summary_table(rows))
     console.print(f"results: {rundir.path} (summary.json, trials/<id>/metrics.jsonl, best_policy.npz)", highlight=False)
-    if interrupted:
+    if outcome == "interrupted":
         return 130
+    if outcome is not None:
+        console.print(f"[red]error:[/red] {outcome}", highlight=False)
+        return 1
     return 1 if any(row["status"] == "failed" for row in rows) else 0
+
+
+class _WorkersExited(Exception):
+    pass
 
 
 def _worker(args: argparse.Namespace) -> int:
