@@ -30,8 +30,8 @@ from pydantic import (
     model_validator,
 )
 
-from orchestrator.algorithms import ALGORITHMS
 from orchestrator.errors import UserError
+from orchestrator.registry import ALGORITHMS
 from workers.policies import LinearPolicy, PolicySpec
 from workers.tasks import task_ids
 

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from algorithms.base import Evaluated
-from orchestrator.algorithms import ALGORITHMS
+from orchestrator.registry import ALGORITHMS
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep import TrialSpec
