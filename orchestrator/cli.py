@@ -10,9 +10,13 @@ import sys
 import time
 from pathlib import Path
 
-from rich.console import Console
+from workers.threads import pin_single_thread
 
-from orchestrator.errors import UserError
+pin_single_thread()  # before anything imports numpy
+
+from rich.console import Console  # noqa: E402
+
+from orchestrator.errors import UserError  # noqa: E402
 
 console = Console(width=None if sys.stdout.isatty() else 140)  # log files get whole table rows
 

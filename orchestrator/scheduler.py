@@ -21,6 +21,7 @@ import itertools
 import queue
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import zenoh
@@ -41,6 +42,7 @@ class _Job:
     payload: bytes
     expected: type[protocol.Message]
     priority: tuple
+    check: Callable[[protocol.Message], str | None]
     attempt: int = 0
     worker: str | None = None
 
@@ -73,10 +75,18 @@ class Scheduler:
 
     # -- public interface ---------------------------------------------------------------------
 
-    def submit(self, job_id: str, payload: bytes, expected: type[protocol.Message], priority: tuple) -> None:
+    def submit(
+        self,
+        job_id: str,
+        payload: bytes,
+        expected: type[protocol.Message],
+        priority: tuple,
+        check: Callable[[protocol.Message], str | None] = lambda result: None,
+    ) -> None:
+        """`check` inspects a decoded reply and returns why it does not answer the job, if it does not."""
         if job_id in self._jobs:
             raise ValueError(f"job {job_id} is already scheduled")
-        self._jobs[job_id] = _Job(job_id, payload, expected, priority)
+        self._jobs[job_id] = _Job(job_id, payload, expected, priority, check)
         self._enqueue(job_id)
 
     def cancel(self, job_ids: list[str]) -> None:
@@ -158,16 +168,14 @@ class Scheduler:
             if ok:
                 try:
                     result = protocol.decode(payload, job.expected)
+                    problem = f"it names job {result.job_id}" if result.job_id != job_id else job.check(result)
                 except protocol.ProtocolError as exc:
-                    print(f"choreograph: rejected the reply to {job_id} from {job.worker}: {exc}", file=sys.stderr)
-                    if attempt == job.attempt:
-                        self._retry(job_id, f"malformed reply: {exc}")
-                    return
-                if getattr(result, "job_id", job_id) != job_id:
-                    if attempt == job.attempt:
-                        self._retry(job_id, f"reply names job {result.job_id}")
-                    return
-                self._finish(job, Completion(job_id, result, None))
+                    problem = str(exc)
+                if problem is None:
+                    self._finish(job, Completion(job_id, result, None))
+                elif attempt == job.attempt:
+                    print(f"choreograph: rejected the reply to {job_id}: {problem}", file=sys.stderr)
+                    self._retry(job_id, f"rejected reply: {problem}")
                 return
             try:
                 error = protocol.decode(payload, protocol.JobError)

@@ -23,6 +23,9 @@ from workers.policies import num_params, unflatten
 from workers.tasks import task_info
 
 SUMMARY_EVERY_S = 2.0
+# Long enough that per-job costs (messages, decoding, policy set-up) stay small next to the
+# rollouts, short enough that jobs still spread evenly over the workers.
+JOB_TARGET_S = 0.05
 
 
 class Trial:
@@ -42,51 +45,77 @@ class Trial:
         self.elapsed_s = 0.0
         self.steps_per_s = 0.0  # over the last iteration
         self._results: list[Evaluated | None] = []
+        self._jobs: dict[str, range] = {}  # job id -> the requests it holds
+        self._job_seconds = 0.0  # worker time of this iteration's jobs
+        self._seconds_per_candidate: float | None = None
 
     @property
     def active(self) -> bool:
         return self.status in ("pending", "running")
 
     def job_ids(self) -> list[str]:
-        return [f"{self.spec.id}/i{self.iteration}/{i}" for i in range(len(self._results))]
+        return list(self._jobs)
 
-    def next_jobs(self) -> list[tuple[str, bytes]]:
-        """Encoded jobs of the next iteration, one per request."""
+    def next_jobs(self, workers: int) -> list[tuple[str, bytes, int]]:
+        """Encoded jobs of the next iteration: (job id, payload, candidates in it).
+
+        Candidates are batched so a job lasts about JOB_TARGET_S (judged by the last iteration),
+        while every worker still gets two jobs of the iteration. How requests are batched never
+        changes a number: each candidate runs on its own seeds and comes back as its own row.
+        """
         if self.started_at is None:
             self.started_at, self.status = time.monotonic(), "running"
         config = self.spec.config
         requests = self.algorithm.ask()
         self._results = [None] * len(requests)
+        shared = all(
+            np.array_equal(r.obs_mean, requests[0].obs_mean) and np.array_equal(r.obs_std, requests[0].obs_std)
+            for r in requests
+        )
+        per_job = self._candidates_per_job(len(requests), workers) if shared else 1
+        self._jobs = {}
         jobs = []
-        for job_id, request in zip(self.job_ids(), requests):
+        for start in range(0, len(requests), per_job):
+            chunk = requests[start : start + per_job]
+            job_id = f"{self.spec.id}/i{self.iteration}/{start}-{start + len(chunk)}"
+            self._jobs[job_id] = range(start, start + len(chunk))
             job = protocol.RolloutJob(
                 job_id=job_id,
                 task=config.task,
                 policy=config.policy,
-                params=request.params[None, :],
-                obs_mean=request.obs_mean,
-                obs_std=request.obs_std,
-                seeds=request.seeds[None, :],
+                params=np.stack([r.params for r in chunk]),
+                obs_mean=chunk[0].obs_mean,
+                obs_std=chunk[0].obs_std,
+                seeds=np.stack([r.seeds for r in chunk]),
             )
-            jobs.append((job_id, protocol.encode(job)))
+            jobs.append((job_id, protocol.encode(job), len(chunk)))
         return jobs
 
+    def _candidates_per_job(self, candidates: int, workers: int) -> int:
+        if self._seconds_per_candidate is None:
+            return 1
+        by_time = round(JOB_TARGET_S / max(self._seconds_per_candidate, 1e-6))
+        by_balance = candidates // (2 * max(workers, 1))
+        return max(1, min(by_time, by_balance))
+
     def take(self, job_id: str, result: protocol.RolloutResult) -> bool:
-        """Store one result; True once the iteration has all of them."""
-        index = int(job_id.rsplit("/", 1)[1])
-        self._results[index] = Evaluated(
-            returns=result.returns[0],
-            lengths=result.lengths[0],
-            obs_count=int(result.obs_count[0]),
-            obs_mean=result.obs_mean[0],
-            obs_m2=result.obs_m2[0],
-        )
+        """Store a job's rows; True once the iteration has all of them."""
+        for row, index in enumerate(self._jobs[job_id]):
+            self._results[index] = Evaluated(
+                returns=result.returns[row],
+                lengths=result.lengths[row],
+                obs_count=int(result.obs_count[row]),
+                obs_mean=result.obs_mean[row],
+                obs_m2=result.obs_m2[row],
+            )
+        self._job_seconds += result.seconds
         return all(r is not None for r in self._results)
 
     def finish_iteration(self) -> dict[str, Any]:
         """Tell the algorithm; returns this iteration's metrics row."""
         metrics = self.algorithm.tell(self._results)
-        self._results = []
+        self._seconds_per_candidate = self._job_seconds / len(self._results)
+        self._results, self._jobs, self._job_seconds = [], {}, 0.0
         self.iteration += 1
         self.episodes += metrics.pop("episodes")
         steps = metrics.pop("env_steps")
@@ -189,5 +218,9 @@ def run_trials(trials: list[Trial], scheduler: Scheduler, rundir: RunDir, on_tic
 
 
 def _submit(trial: Trial, scheduler: Scheduler) -> None:
-    for position, (job_id, payload) in enumerate(trial.next_jobs()):
-        scheduler.submit(job_id, payload, protocol.RolloutResult, (trial.index, position))
+    for position, (job_id, payload, rows) in enumerate(trial.next_jobs(scheduler.workers)):
+
+        def check(result: protocol.RolloutResult, rows: int = rows) -> str | None:
+            return None if result.returns.shape[0] == rows else f"{result.returns.shape[0]} rows for {rows} candidates"
+
+        scheduler.submit(job_id, payload, protocol.RolloutResult, (trial.index, position), check)

@@ -108,3 +108,32 @@ def test_jobs_of_a_killed_worker_go_to_the_other(cluster):
         )
         assert np.array_equal(done[job_id].result.returns[0], evaluate(reference, policy, job.seeds[0]).returns)
     assert scheduler.workers == 1
+
+
+def test_malformed_replies_are_rejected_and_retried_then_the_job_fails():
+    """A peer posing as a worker that answers every job with garbage: nothing of it is accepted."""
+    endpoint = _free_loopback_endpoint()
+    coordinator = zenoh.open(session.config("peer", listen=[endpoint]))
+    impostor = zenoh.open(session.config("client", connect=[endpoint]))
+    replies = iter(
+        [b"not a message", protocol.encode(protocol.JobError(job_id="x", reason="r"))[:-1]]
+        + [protocol.encode(hopper_job("other-job"))] * 10
+    )
+
+    def answer(query: zenoh.Query) -> None:
+        query.reply(query.key_expr, next(replies))
+
+    queryable = impostor.declare_queryable(session.job_key("impostor"), answer)
+    token = impostor.liveliness().declare_token(session.worker_token("impostor"))
+    try:
+        scheduler = Scheduler(coordinator, max_attempts=3)
+        scheduler.submit("j", protocol.encode(hopper_job("j")), protocol.RolloutResult, (0,))
+        done = collect(scheduler, 1)["j"]
+        assert done.result is None and "gave up after 3 attempts" in done.error
+        assert "rejected reply" in done.error
+        assert scheduler.jobs_sent == 3
+    finally:
+        token.undeclare()
+        queryable.undeclare()
+        impostor.close()
+        coordinator.close()

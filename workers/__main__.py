@@ -1,11 +1,8 @@
 """`python -m workers --connect ENDPOINT`: one worker process (what `choreograph worker` starts)."""
 
-import os
+from workers.threads import pin_single_thread
 
-# One BLAS/OpenMP thread per worker, fixed before numpy loads: reductions then always run in the
-# same order, and N workers on N cores do not oversubscribe them.
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"
+pin_single_thread()
 
 import argparse  # noqa: E402
 
