@@ -16,9 +16,9 @@ costs over raw MuJoCo physics. Prints both ratios (medians of alternated repeats
 import os
 
 _CLI_ENV = dict(os.environ)  # the CLI runs as a user would start it, not with this process's settings
-# As in workers/__main__.py: one BLAS thread, fixed before numpy loads, so the bare loop matches a worker.
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"
+from workers.threads import pin_single_thread  # noqa: E402
+
+pin_single_thread()  # as a worker does, so the bare loop runs the same code path
 
 import json  # noqa: E402
 import platform  # noqa: E402

@@ -2,11 +2,12 @@
 
 Membership comes from the workers' liveliness tokens; each worker is addressed on its own key
 (Zenoh does not load-balance queryables). Every worker holds up to `per_worker` jobs so it never
-waits on the network between two jobs; pending jobs go out in priority order (lower first), which
-lets later trials fill the gaps a trial's stragglers leave.
+waits on the network between two jobs; pending jobs go out in the priority order the caller gives
+(lowest first), to the least loaded worker.
 
 A job whose worker disappears (token deleted: exit, SIGKILL, or a lease that ran out on a frozen
-process), whose query ends without a reply, or whose reply does not decode goes back to the queue.
+process), whose query ends without a reply, or whose reply does not decode or does not answer the
+job goes back to the queue.
 The first valid reply per job wins, so a late duplicate from a worker thought dead is harmless:
 jobs are seed-deterministic. A job that keeps failing this way `max_attempts` times fails.
 

@@ -1,8 +1,9 @@
 """The trial loop: algorithms ask, workers roll out, results are told back in request order.
 
 All trials of a sweep run at once: each holds at most one iteration of jobs in the scheduler, and
-the scheduler serves lower-numbered trials first, so trials finish roughly in order while later
-ones soak up the workers an iteration's stragglers would leave idle. A trial's numbers depend only
+the scheduler serves the trials that are furthest behind first (by iteration, then trial number).
+Trials thus advance together, and to the end of the run other trials' jobs fill the gaps that one
+iteration's stragglers would leave on idle workers. A trial's numbers depend only
 on its config and seed: results are applied in job order whatever order replies arrive in.
 """
 
@@ -223,4 +224,4 @@ def _submit(trial: Trial, scheduler: Scheduler) -> None:
         def check(result: protocol.RolloutResult, rows: int = rows) -> str | None:
             return None if result.returns.shape[0] == rows else f"{result.returns.shape[0]} rows for {rows} candidates"
 
-        scheduler.submit(job_id, payload, protocol.RolloutResult, (trial.index, position), check)
+        scheduler.submit(job_id, payload, protocol.RolloutResult, (trial.iteration, trial.index, position), check)
