@@ -7,7 +7,7 @@ import yaml
 
 from orchestrator import sweep
 from orchestrator.errors import UserError
-from tests.conftest import FAST_SWEEP, run_cli
+from tests.conftest import FAST_SWEEP, ROOT, run_cli
 
 
 def test_grid_times_zip_times_seeds(sweep_file):
@@ -134,3 +134,8 @@ def test_cli_exits_2_and_leaves_no_run_directory(sweep_file, tmp_path):
     assert run_cli("run", str(sweep_file()), "--workers", "-1", cwd=tmp_path).returncode == 2
     assert run_cli("status", str(tmp_path)).returncode == 2
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "experiments").glob("*.yaml")), ids=lambda p: p.name)
+def test_shipped_sweep_files_are_valid(path):
+    assert sweep.load(path).trials
