@@ -14,9 +14,8 @@ from orchestrator import local_workers
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.scheduler import Scheduler
 from workers import protocol, session
-from workers.policies import LinearPolicy, NumpyPolicy, unflatten
-from workers.rollout import evaluate
-from workers.tasks import Task
+from workers.policies import LinearPolicy
+from workers.worker import JobRunner
 
 
 @pytest.fixture
@@ -49,6 +48,11 @@ def hopper_job(job_id: str, seed: int = 3) -> protocol.RolloutJob:
     )
 
 
+def assert_same_rows(remote: protocol.RolloutResult, local: protocol.RolloutResult) -> None:
+    for name in protocol.RolloutResult.ARRAYS:
+        assert np.array_equal(getattr(remote, name), getattr(local, name)), name
+
+
 def collect(scheduler: Scheduler, count: int, timeout_s: float = 60) -> dict[str, object]:
     done, deadline = {}, time.monotonic() + timeout_s
     while len(done) < count and time.monotonic() < deadline:
@@ -57,22 +61,12 @@ def collect(scheduler: Scheduler, count: int, timeout_s: float = 60) -> dict[str
     return done
 
 
-def test_worker_result_equals_a_local_evaluation_bit_for_bit(cluster):
+def test_a_worker_process_computes_what_this_process_computes_bit_for_bit(cluster):
     scheduler, _ = cluster
     job = hopper_job("a")
     scheduler.submit("a", protocol.encode(job), protocol.RolloutResult, (0,))
     result = collect(scheduler, 1)["a"].result
-    task = Task("Hopper-v5")
-    info = task.info
-    for row, (theta, seeds) in enumerate(zip(job.params, job.seeds)):
-        policy = NumpyPolicy(
-            unflatten(LinearPolicy(), 11, 3, theta), job.obs_mean, job.obs_std, info.act_low, info.act_high
-        )
-        local = evaluate(task, policy, seeds)
-        assert np.array_equal(result.returns[row], local.returns)
-        assert np.array_equal(result.lengths[row], local.lengths)
-        assert result.obs_count[row] == local.obs_count
-        assert np.array_equal(result.obs_mean[row], local.obs_mean)
+    assert_same_rows(result, JobRunner("here").run(job))
 
 
 def test_bad_jobs_get_error_replies_and_the_worker_stays_up(cluster):
@@ -99,14 +93,10 @@ def test_jobs_of_a_killed_worker_go_to_the_other(cluster):
     scheduler.wait(0.05)
     os.kill(procs[0].pid, signal.SIGKILL)
     done = collect(scheduler, len(jobs))
-    reference = Task("Hopper-v5")
+    here = JobRunner("here")
     for job_id, job in jobs.items():
         assert done[job_id].error is None
-        info = reference.info
-        policy = NumpyPolicy(
-            unflatten(LinearPolicy(), 11, 3, job.params[0]), job.obs_mean, job.obs_std, info.act_low, info.act_high
-        )
-        assert np.array_equal(done[job_id].result.returns[0], evaluate(reference, policy, job.seeds[0]).returns)
+        assert_same_rows(done[job_id].result, here.run(job))
     assert scheduler.workers == 1
 
 
