@@ -163,3 +163,25 @@ def test_a_result_is_not_accepted_where_a_job_is_expected():
     result = protocol.JobError(job_id="x", reason="r")
     with pytest.raises(protocol.ProtocolError, match="unexpected message kind 'job_error'"):
         protocol.decode(protocol.encode(result), protocol.RolloutJob)
+
+
+def test_inconsistent_trajectories_are_rejected():
+    from tests.test_collect import collect_job
+    from workers.worker import JobRunner
+
+    good = JobRunner("here").collect(collect_job("t", [0], 200))
+    assert protocol.decode(protocol.encode(good), protocol.Trajectories).final_at.shape[1] == 2
+    ended = np.argwhere(good.terminated | good.truncated)
+    bad_versions = {
+        "an episode end is not listed": {"final_at": ended[:-1], "final_obs": good.final_obs[:-1]},
+        "steps both terminated and truncated": {"truncated": good.terminated.copy()},
+        "a NaN observation": {"obs": np.where(good.obs == good.obs[0, 0, 0], np.nan, good.obs)},
+        "end state of the wrong slot count": {"end_steps": np.zeros(2, dtype=np.int64)},
+    }
+    for name, changes in bad_versions.items():
+        raw = protocol.encode(good.model_copy(update=changes))  # model_copy skips validation: as a forger would
+        try:
+            protocol.decode(raw, protocol.Trajectories)
+        except protocol.ProtocolError:
+            continue
+        pytest.fail(f"accepted trajectories where {name}")

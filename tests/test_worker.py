@@ -66,7 +66,7 @@ def test_a_worker_process_computes_what_this_process_computes_bit_for_bit(cluste
     job = hopper_job("a")
     scheduler.submit("a", protocol.encode(job), protocol.RolloutResult, (0,))
     result = collect(scheduler, 1)["a"].result
-    assert_same_rows(result, JobRunner("here").run(job))
+    assert_same_rows(result, JobRunner("here").evaluate(job))
 
 
 def test_bad_jobs_get_error_replies_and_the_worker_stays_up(cluster):
@@ -90,13 +90,13 @@ def test_jobs_of_a_killed_worker_go_to_the_other(cluster):
     jobs = {f"j{i}": hopper_job(f"j{i}", seed=i) for i in range(12)}
     for i, (job_id, job) in enumerate(jobs.items()):
         scheduler.submit(job_id, protocol.encode(job), protocol.RolloutResult, (i,))
-    scheduler.wait(0.05)
+    early = {c.job_id: c for c in scheduler.wait(0.05)}
     os.kill(procs[0].pid, signal.SIGKILL)
-    done = collect(scheduler, len(jobs))
+    done = early | collect(scheduler, len(jobs) - len(early))
     here = JobRunner("here")
     for job_id, job in jobs.items():
         assert done[job_id].error is None
-        assert_same_rows(done[job_id].result, here.run(job))
+        assert_same_rows(done[job_id].result, here.evaluate(job))
     assert scheduler.workers == 1
 
 
@@ -127,3 +127,12 @@ def test_malformed_replies_are_rejected_and_retried_then_the_job_fails():
         queryable.undeclare()
         impostor.close()
         coordinator.close()
+
+
+def test_a_worker_process_collects_what_this_process_collects(cluster):
+    from tests.test_collect import assert_same, collect_job
+
+    scheduler, _ = cluster
+    job = collect_job("c", [0, 1, 2], 120)
+    scheduler.submit("c", protocol.encode(job), protocol.Trajectories, (0,))
+    assert_same(collect(scheduler, 1)["c"].result, JobRunner("here").collect(job))

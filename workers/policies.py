@@ -62,8 +62,11 @@ def unflatten(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int, theta:
 class NumpyPolicy:
     """The policy function a rollout calls once per step.
 
-    The observation normalizer is folded into the first layer (W' = W / std, b' = b - W' @ mean),
-    which saves a subtraction and a division per step and computes the same function.
+    Without `obs_clip`, the observation normalizer is folded into the first layer
+    (W' = W / std, b' = b - W' @ mean), which saves a subtraction and a division per step and
+    computes the same function. With it, normalized observations are clipped to [-obs_clip, obs_clip]
+    first, as PPO's normalizer does. Without action bounds the output is the raw mean (PPO samples
+    around it and clips only what it sends to the environment).
     """
 
     def __init__(
@@ -71,24 +74,32 @@ class NumpyPolicy:
         arrays: dict[str, np.ndarray],
         obs_mean: np.ndarray,
         obs_std: np.ndarray,
-        act_low: np.ndarray,
-        act_high: np.ndarray,
+        act_low: np.ndarray | None = None,
+        act_high: np.ndarray | None = None,
+        obs_clip: float | None = None,
     ):
         ordered = list(arrays.values())  # layout order: weights, bias, weights, bias, ...
         weights, biases = ordered[0::2], ordered[1::2]
-        w0 = np.ascontiguousarray(weights[0] / obs_std)
-        biases[0] = biases[0] - w0 @ obs_mean
-        weights[0] = w0
+        self._normalize = None
+        if obs_clip is None:
+            w0 = np.ascontiguousarray(weights[0] / obs_std)
+            biases[0] = biases[0] - w0 @ obs_mean
+            weights[0] = w0
+        else:
+            self._normalize = (np.asarray(obs_mean), np.asarray(obs_std), float(obs_clip))
         self._layers = list(zip(weights, biases))
-        self._low = np.asarray(act_low, dtype=np.float64)
-        self._high = np.asarray(act_high, dtype=np.float64)
+        self._bounds = None if act_low is None else (np.asarray(act_low, float), np.asarray(act_high, float))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = obs
+        if self._normalize is not None:
+            mean, std, clip = self._normalize
+            x = np.clip((x - mean) / std, -clip, clip)
         for w, b in self._layers[:-1]:
             x = np.tanh(w @ x + b)
         w, b = self._layers[-1]
         a = w @ x + b
-        np.minimum(a, self._high, out=a)
-        np.maximum(a, self._low, out=a)
+        if self._bounds is not None:
+            np.minimum(a, self._bounds[1], out=a)
+            np.maximum(a, self._bounds[0], out=a)
         return a

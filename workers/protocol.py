@@ -116,6 +116,137 @@ class RolloutResult(Message):
         return self
 
 
+class CollectJob(Message):
+    """Continue each slot (one task copy) for `frames` steps of the stochastic policy (PPO)."""
+
+    KIND: ClassVar[str] = "collect_job"
+    ARRAYS: ClassVar[dict[str, tuple[str, int]]] = {
+        "params": ("<f8", 1),
+        "log_std": ("<f8", 1),
+        "obs_mean": ("<f8", 1),
+        "obs_std": ("<f8", 1),
+        "slots": ("<i8", 1),
+        "started": ("|u1", 1),
+        "physics": ("<f8", 2),
+        "obs": ("<f8", 2),
+        "steps": ("<i8", 1),
+        "episodes": ("<i8", 1),
+        "episode_returns": ("<f8", 1),
+    }
+    job_id: str = JobId
+    task: str = Field(max_length=100)
+    policy: PolicySpec
+    frames: int = Field(ge=1, le=100_000)
+    obs_clip: float = Field(gt=0)
+    reset_seed: int = Field(ge=0, lt=2**63)
+    noise_seed: int = Field(ge=0, lt=2**63)
+    params: np.ndarray
+    log_std: np.ndarray
+    obs_mean: np.ndarray
+    obs_std: np.ndarray
+    slots: np.ndarray
+    started: np.ndarray
+    physics: np.ndarray
+    obs: np.ndarray
+    steps: np.ndarray
+    episodes: np.ndarray
+    episode_returns: np.ndarray
+
+    @model_validator(mode="after")
+    def _consistent(self) -> CollectJob:
+        n = self.slots.shape[0]
+        if n == 0 or n > 1024:
+            raise ValueError(f"a job holds 1 to 1024 slots, got {n}")
+        per_slot = (self.started, self.physics, self.obs, self.steps, self.episodes, self.episode_returns)
+        if any(a.shape[0] != n for a in per_slot):
+            raise ValueError("every slot array needs one row per slot")
+        if self.obs_mean.shape != self.obs_std.shape or self.obs.shape[1] != self.obs_mean.shape[0]:
+            raise ValueError("obs, obs_mean and obs_std must agree on the observation size")
+        if (self.slots < 0).any() or (self.steps < 0).any() or (self.episodes < 0).any() or (self.started > 1).any():
+            raise ValueError("slots, steps and episodes must be non-negative; started 0 or 1")
+        arrays = (self.params, self.log_std, self.obs_mean, self.physics, self.obs, self.episode_returns)
+        if not all(np.isfinite(a).all() for a in arrays):
+            raise ValueError("params, log_std, normalizer and slot states must be finite")
+        if not (np.isfinite(self.obs_std).all() and (self.obs_std > 0).all()):
+            raise ValueError("obs_std must be finite and positive")
+        if self.slots.shape[0] * self.frames * max(self.obs.shape[1], 1) > 2**25:
+            raise ValueError("the job would collect more than 2**25 observation values")
+        return self
+
+
+class Trajectories(Message):
+    """What a CollectJob collected, per slot in job order, and where each slot now stands."""
+
+    KIND: ClassVar[str] = "trajectories"
+    ARRAYS: ClassVar[dict[str, tuple[str, int]]] = {
+        "obs": ("<f8", 3),
+        "actions": ("<f8", 3),
+        "rewards": ("<f8", 2),
+        "terminated": ("|u1", 2),
+        "truncated": ("|u1", 2),
+        "final_obs": ("<f8", 2),
+        "final_at": ("<i8", 2),
+        "episode_returns": ("<f8", 1),
+        "episode_lengths": ("<i8", 1),
+        "end_physics": ("<f8", 2),
+        "end_obs": ("<f8", 2),
+        "end_steps": ("<i8", 1),
+        "end_episodes": ("<i8", 1),
+        "end_episode_returns": ("<f8", 1),
+    }
+    job_id: str = JobId
+    worker: str = Field(max_length=200)
+    seconds: float = Field(ge=0)
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    final_obs: np.ndarray  # one row per step that ended an episode, in (slot, step) order
+    final_at: np.ndarray  # (K, 2): slot row and step of each
+    episode_returns: np.ndarray
+    episode_lengths: np.ndarray
+    end_physics: np.ndarray
+    end_obs: np.ndarray
+    end_steps: np.ndarray
+    end_episodes: np.ndarray
+    end_episode_returns: np.ndarray
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Trajectories:
+        slots, frames, obs_dim = self.obs.shape
+        if self.actions.shape[:2] != (slots, frames) or any(
+            a.shape != (slots, frames) for a in (self.rewards, self.terminated, self.truncated)
+        ):
+            raise ValueError("obs, actions, rewards, terminated and truncated must share (slots, frames)")
+        ended = (self.terminated | self.truncated).astype(bool)
+        if (self.terminated > 1).any() or (self.truncated > 1).any() or (self.terminated & self.truncated).any():
+            raise ValueError("terminated and truncated must be 0 or 1, and not both")
+        where = np.argwhere(ended)
+        if self.final_at.shape != where.shape or not np.array_equal(self.final_at, where):
+            raise ValueError("final_at must list exactly the steps that ended an episode, in order")
+        if self.final_obs.shape != (len(where), obs_dim):
+            raise ValueError(f"final_obs must be ({len(where)}, {obs_dim})")
+        if self.episode_lengths.shape != self.episode_returns.shape or (self.episode_lengths < 1).any():
+            raise ValueError("episode_returns and episode_lengths must match, lengths positive")
+        ends = (self.end_physics, self.end_obs, self.end_steps, self.end_episodes, self.end_episode_returns)
+        if any(a.shape[0] != slots for a in ends) or self.end_obs.shape[1] != obs_dim:
+            raise ValueError("end state needs one row per slot")
+        floats = (
+            self.obs,
+            self.actions,
+            self.rewards,
+            self.final_obs,
+            self.episode_returns,
+            self.end_physics,
+            self.end_obs,
+            self.end_episode_returns,
+        )
+        if not all(np.isfinite(a).all() for a in floats):
+            raise ValueError("trajectories must be finite")
+        return self
+
+
 class JobError(Message):
     """A job the worker could not run (bad job, or a failure inside the rollout)."""
 
@@ -124,7 +255,9 @@ class JobError(Message):
     reason: str = Field(max_length=4000)
 
 
-MESSAGE_TYPES: dict[str, type[Message]] = {m.KIND: m for m in (RolloutJob, RolloutResult, JobError)}
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    m.KIND: m for m in (RolloutJob, RolloutResult, CollectJob, Trajectories, JobError)
+}
 
 
 def encode(message: Message) -> bytes:

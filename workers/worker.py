@@ -21,6 +21,7 @@ import numpy as np
 import zenoh
 
 from workers import protocol, session
+from workers.collect import SlotState, run_slot, state_size
 from workers.policies import NumpyPolicy, num_params, unflatten
 from workers.rollout import evaluate
 from workers.tasks import Task
@@ -42,41 +43,40 @@ class JobRunner:
         """(ok, encoded reply) for one request payload; never raises."""
         job_id = "?"
         try:
-            job = protocol.decode(payload, protocol.RolloutJob)
+            job = protocol.decode(payload, protocol.RolloutJob, protocol.CollectJob)
             job_id = job.job_id
-            return True, protocol.encode(self.run(job))
+            result = self.evaluate(job) if isinstance(job, protocol.RolloutJob) else self.collect(job)
+            return True, protocol.encode(result)
         except protocol.ProtocolError as exc:
             reason = f"rejected message: {exc}"
         except Exception as exc:  # a failure inside the job goes back to the coordinator, not down
             reason = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
         return False, protocol.encode(protocol.JobError(job_id=job_id, reason=reason[-4000:]))
 
-    def run(self, job: protocol.RolloutJob) -> protocol.RolloutResult:
-        started = time.perf_counter()
+    def _task(self, job: protocol.RolloutJob | protocol.CollectJob, n_params: int) -> Task:
+        """The job's task, after checking the job's arrays fit it."""
         if job.task not in self._tasks:
             self._tasks[job.task] = Task(job.task)
         task = self._tasks[job.task]
         info = task.info
         expected = num_params(job.policy, info.obs_dim, info.act_dim)
-        if job.params.shape[1] != expected or job.obs_mean.shape != (info.obs_dim,):
+        if n_params != expected or job.obs_mean.shape != (info.obs_dim,):
             raise ValueError(
                 f"{job.task} with a {job.policy.type} policy needs {expected} parameters and "
-                f"{info.obs_dim} normalizer entries, got {job.params.shape[1]} and {job.obs_mean.shape[0]}"
+                f"{info.obs_dim} normalizer entries, got {n_params} and {job.obs_mean.shape[0]}"
             )
-        rows = [
-            evaluate(
-                task,
-                NumpyPolicy(
-                    unflatten(job.policy, info.obs_dim, info.act_dim, theta),
-                    job.obs_mean,
-                    job.obs_std,
-                    info.act_low,
-                    info.act_high,
-                ),
-                seeds,
+        return task
+
+    def evaluate(self, job: protocol.RolloutJob) -> protocol.RolloutResult:
+        started = time.perf_counter()
+        task = self._task(job, job.params.shape[1])
+        info = task.info
+        rows = []
+        for theta, seeds in zip(job.params, job.seeds):
+            arrays = unflatten(job.policy, info.obs_dim, info.act_dim, theta)
+            rows.append(
+                evaluate(task, NumpyPolicy(arrays, job.obs_mean, job.obs_std, info.act_low, info.act_high), seeds)
             )
-            for theta, seeds in zip(job.params, job.seeds)
-        ]
         return protocol.RolloutResult(
             job_id=job.job_id,
             worker=self.worker_id,
@@ -86,6 +86,50 @@ class JobRunner:
             obs_count=np.array([r.obs_count for r in rows], dtype=np.int64),
             obs_mean=np.stack([r.obs_mean for r in rows]),
             obs_m2=np.stack([r.obs_m2 for r in rows]),
+        )
+
+    def collect(self, job: protocol.CollectJob) -> protocol.Trajectories:
+        started = time.perf_counter()
+        task = self._task(job, job.params.shape[0])
+        info = task.info
+        if job.log_std.shape != (info.act_dim,) or job.physics.shape[1] != state_size(task):
+            raise ValueError(f"{job.task} needs {info.act_dim} log_std entries and {state_size(task)}-long states")
+        arrays = unflatten(job.policy, info.obs_dim, info.act_dim, job.params)
+        policy = NumpyPolicy(arrays, job.obs_mean, job.obs_std, obs_clip=job.obs_clip)
+        runs = [
+            run_slot(
+                task,
+                policy,
+                job.log_std,
+                SlotState(bool(started_), physics, obs, int(steps), int(episodes), float(ret)),
+                int(slot),
+                job.frames,
+                job.reset_seed,
+                job.noise_seed,
+            )
+            for slot, started_, physics, obs, steps, episodes, ret in zip(
+                job.slots, job.started, job.physics, job.obs, job.steps, job.episodes, job.episode_returns
+            )
+        ]
+        final_at = [(row, t) for row, run in enumerate(runs) for t in run.final_steps]
+        return protocol.Trajectories(
+            job_id=job.job_id,
+            worker=self.worker_id,
+            seconds=time.perf_counter() - started,
+            obs=np.stack([r.obs for r in runs]),
+            actions=np.stack([r.actions for r in runs]),
+            rewards=np.stack([r.rewards for r in runs]),
+            terminated=np.stack([r.terminated for r in runs]),
+            truncated=np.stack([r.truncated for r in runs]),
+            final_obs=np.concatenate([r.final_obs for r in runs]),
+            final_at=np.array(final_at, dtype=np.int64).reshape(len(final_at), 2),
+            episode_returns=np.concatenate([r.episode_returns for r in runs]),
+            episode_lengths=np.concatenate([r.episode_lengths for r in runs]),
+            end_physics=np.stack([r.end.physics for r in runs]),
+            end_obs=np.stack([r.end.obs for r in runs]),
+            end_steps=np.array([r.end.steps for r in runs], dtype=np.int64),
+            end_episodes=np.array([r.end.episode for r in runs], dtype=np.int64),
+            end_episode_returns=np.array([r.end.episode_return for r in runs]),
         )
 
 
