@@ -57,3 +57,46 @@ class Algorithm(Protocol):
         """Everything needed to continue exactly where it is (deep copies, no I/O)."""
 
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@dataclass(frozen=True)
+class SlotStart:
+    """Where an environment slot stands between collection jobs (opaque physics state included)."""
+
+    started: bool
+    physics: np.ndarray  # MuJoCo integration state; empty before the slot first runs
+    obs: np.ndarray
+    steps: int  # into the current episode
+    episodes: int  # started in this slot
+    episode_return: float
+
+
+@dataclass(frozen=True)
+class Collect:
+    """Continue slot `slot` for `frames` steps of the Gaussian policy N(mlp(obs), exp(log_std)),
+    the MLP reading observations normalized by (obs_mean, obs_std) and clipped to +-obs_clip."""
+
+    slot: int
+    frames: int
+    params: np.ndarray  # the MLP's flat parameters
+    log_std: np.ndarray
+    obs_mean: np.ndarray
+    obs_std: np.ndarray
+    obs_clip: float
+    reset_seed: int
+    noise_seed: int
+    start: SlotStart
+
+
+@dataclass(frozen=True)
+class Collected:
+    obs: np.ndarray  # (T, obs_dim) raw observations before each action
+    actions: np.ndarray  # (T, act_dim) sampled actions, unclipped
+    rewards: np.ndarray  # (T,)
+    terminated: np.ndarray  # (T,) bool
+    truncated: np.ndarray  # (T,) bool
+    final_obs: np.ndarray  # (K, obs_dim) observation after each step that ended an episode
+    final_steps: np.ndarray  # (K,)
+    episode_returns: np.ndarray  # episodes completed in this stretch
+    episode_lengths: np.ndarray
+    end: SlotStart

@@ -29,6 +29,8 @@ import zenoh
 
 from workers import protocol, session
 
+DROP_PAUSE_S = 1.0
+
 
 @dataclass
 class Completion:
@@ -53,6 +55,7 @@ class _Worker:
     id: str
     joined: int
     jobs: set[str] = field(default_factory=set)
+    paused_until: float = 0.0  # sent nothing until then: it just dropped a job
 
 
 class Scheduler:
@@ -182,14 +185,21 @@ class Scheduler:
                 error = protocol.decode(payload, protocol.JobError)
             except protocol.ProtocolError:  # Zenoh's own error (e.g. a timeout): the job did not run
                 if attempt == job.attempt:
-                    self._retry(job_id, payload.decode(errors="replace")[:200])
+                    self._dropped(job, payload.decode(errors="replace")[:200])
                 return
             self._finish(job, Completion(job_id, None, error.reason))
         elif kind == "final":
             _, job_id, attempt = event
             job = self._jobs.get(job_id)
             if job is not None and job.attempt == attempt and job.worker is not None:
-                self._retry(job_id, f"no reply from worker {job.worker}")
+                self._dropped(job, f"no reply from worker {job.worker}")
+
+    def _dropped(self, job: _Job, reason: str) -> None:
+        """A query ended without an answer. Most often its worker just died and the liveliness
+        DELETE is still on its way: pause the worker, so retries do not burn on it meanwhile."""
+        if job.worker in self._workers:
+            self._workers[job.worker].paused_until = time.monotonic() + DROP_PAUSE_S
+        self._retry(job.job_id, reason)
 
     def _finish(self, job: _Job, completion: Completion) -> None:
         self.cancel([job.job_id])
@@ -211,7 +221,8 @@ class Scheduler:
 
     def _dispatch(self) -> None:
         while self._pending:
-            free = [w for w in self._workers.values() if len(w.jobs) < self._per_worker]
+            now = time.monotonic()
+            free = [w for w in self._workers.values() if len(w.jobs) < self._per_worker and w.paused_until <= now]
             if not free:
                 return
             worker = min(free, key=lambda w: (len(w.jobs), w.joined))

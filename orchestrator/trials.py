@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from algorithms.base import Evaluated
-from orchestrator.registry import ALGORITHMS
+from orchestrator.jobs import JOB_KINDS, JobKind
+from orchestrator.registry import ALGORITHMS, TrialShape
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep import TrialSpec
@@ -35,8 +35,16 @@ class Trial:
         self.index = index
         config = spec.config
         self.info = task_info(config.task)
-        n_params = num_params(config.policy, self.info.obs_dim, self.info.act_dim)
-        self.algorithm = ALGORITHMS[config.algorithm].build(spec.params, n_params, self.info.obs_dim, spec.seed)
+        shape = TrialShape(
+            obs_dim=self.info.obs_dim,
+            act_dim=self.info.act_dim,
+            n_params=num_params(config.policy, self.info.obs_dim, self.info.act_dim),
+            hidden=list(getattr(config.policy, "hidden", [])),
+            seed=spec.seed,
+            env_steps=config.budget.env_steps,
+            iterations=config.budget.iterations,
+        )
+        self.algorithm = ALGORITHMS[config.algorithm].build(spec.params, shape)
         self.status = "pending"
         self.reason: str | None = None
         self.iteration = self.episodes = self.env_steps = 0
@@ -45,7 +53,8 @@ class Trial:
         self.started_at: float | None = None
         self.elapsed_s = 0.0
         self.steps_per_s = 0.0  # over the last iteration
-        self._results: list[Evaluated | None] = []
+        self._kind = None  # how this iteration's requests travel (orchestrator.jobs)
+        self._results: list = []
         self._jobs: dict[str, range] = {}  # job id -> the requests it holds
         self._job_seconds = 0.0  # worker time of this iteration's jobs
         self._seconds_per_candidate: float | None = None
@@ -66,13 +75,10 @@ class Trial:
         """
         if self.started_at is None:
             self.started_at, self.status = time.monotonic(), "running"
-        config = self.spec.config
         requests = self.algorithm.ask()
+        self._kind = JOB_KINDS[type(requests[0])]
         self._results = [None] * len(requests)
-        shared = all(
-            np.array_equal(r.obs_mean, requests[0].obs_mean) and np.array_equal(r.obs_std, requests[0].obs_std)
-            for r in requests
-        )
+        shared = all(self._kind.shared(requests[0], r) for r in requests)
         per_job = self._candidates_per_job(len(requests), workers) if shared else 1
         self._jobs = {}
         jobs = []
@@ -80,16 +86,7 @@ class Trial:
             chunk = requests[start : start + per_job]
             job_id = f"{self.spec.id}/i{self.iteration}/{start}-{start + len(chunk)}"
             self._jobs[job_id] = range(start, start + len(chunk))
-            job = protocol.RolloutJob(
-                job_id=job_id,
-                task=config.task,
-                policy=config.policy,
-                params=np.stack([r.params for r in chunk]),
-                obs_mean=chunk[0].obs_mean,
-                obs_std=chunk[0].obs_std,
-                seeds=np.stack([r.seeds for r in chunk]),
-            )
-            jobs.append((job_id, protocol.encode(job), len(chunk)))
+            jobs.append((job_id, protocol.encode(self._kind.build(job_id, self.spec.config, chunk)), len(chunk)))
         return jobs
 
     def _candidates_per_job(self, candidates: int, workers: int) -> int:
@@ -99,16 +96,14 @@ class Trial:
         by_balance = candidates // (2 * max(workers, 1))
         return max(1, min(by_time, by_balance))
 
-    def take(self, job_id: str, result: protocol.RolloutResult) -> bool:
+    @property
+    def job_kind(self) -> JobKind:
+        return self._kind
+
+    def take(self, job_id: str, result: protocol.Message) -> bool:
         """Store a job's rows; True once the iteration has all of them."""
-        for row, index in enumerate(self._jobs[job_id]):
-            self._results[index] = Evaluated(
-                returns=result.returns[row],
-                lengths=result.lengths[row],
-                obs_count=int(result.obs_count[row]),
-                obs_mean=result.obs_mean[row],
-                obs_m2=result.obs_m2[row],
-            )
+        for index, row in zip(self._jobs[job_id], self._kind.results(result)):
+            self._results[index] = row
         self._job_seconds += result.seconds
         return all(r is not None for r in self._results)
 
@@ -221,7 +216,8 @@ def run_trials(trials: list[Trial], scheduler: Scheduler, rundir: RunDir, on_tic
 def _submit(trial: Trial, scheduler: Scheduler) -> None:
     for position, (job_id, payload, rows) in enumerate(trial.next_jobs(scheduler.workers)):
 
-        def check(result: protocol.RolloutResult, rows: int = rows) -> str | None:
-            return None if result.returns.shape[0] == rows else f"{result.returns.shape[0]} rows for {rows} candidates"
+        def check(result: protocol.Message, rows: int = rows, kind: JobKind = trial.job_kind) -> str | None:
+            got = kind.rows(result)
+            return None if got == rows else f"{got} rows for {rows} requests"
 
-        scheduler.submit(job_id, payload, protocol.RolloutResult, (trial.iteration, trial.index, position), check)
+        scheduler.submit(job_id, payload, trial.job_kind.reply, (trial.iteration, trial.index, position), check)

@@ -84,7 +84,7 @@ def _worker_child(supervisor_pid: int, timeout_s: float = 30) -> int:
 
 @pytest.mark.parametrize("fault", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "frozen"])
 def test_external_workers_serve_a_workers_0_run_and_one_fails_mid_run(sweep_file, tmp_path, fault):
-    path = sweep_file(seeds=[0, 1], budget={"iterations": 10}, params={"popsize": 8, "eval_episodes": 3})
+    path = sweep_file(seeds=[0, 1], budget={"iterations": 12}, params={"popsize": 8, "eval_episodes": 4})
     reference = run_cli("run", str(path), "--workers", "1", "--run-dir", str(tmp_path / "reference"))
     assert reference.returncode == 0, reference.stdout + reference.stderr
 
@@ -94,6 +94,9 @@ def test_external_workers_serve_a_workers_0_run_and_one_fails_mid_run(sweep_file
     supervisors = [popen_cli("worker", "--connect", endpoint, "--procs", "1") for _ in range(2)]
     try:
         victim = _worker_child(supervisors[0].pid)
+        for line in supervisors[0].stdout:  # the victim has joined once it says it serves
+            if line.startswith("worker "):
+                break
         first = run_dir / "trials" / "c0-s0" / "metrics.jsonl"
         deadline = time.monotonic() + 120
         while not (first.exists() and len(first.read_text().splitlines()) >= 2) and time.monotonic() < deadline:
@@ -102,7 +105,8 @@ def test_external_workers_serve_a_workers_0_run_and_one_fails_mid_run(sweep_file
         assert coordinator.poll() is None, "the run ended before the worker was killed"
         output, _ = coordinator.communicate(timeout=180)
         assert coordinator.returncode == 0, output
-        assert "left; " in output
+        if fault == signal.SIGKILL:  # a frozen one may be noticed only after the run ends (3 s lease)
+            assert "left; " in output, output
     finally:
         if fault == signal.SIGSTOP:
             os.kill(victim, signal.SIGCONT)

@@ -92,7 +92,7 @@ class JobRunner:
         started = time.perf_counter()
         task = self._task(job, job.params.shape[0])
         info = task.info
-        if job.log_std.shape != (info.act_dim,) or job.physics.shape[1] != state_size(task):
+        if job.log_std.shape != (info.act_dim,) or (job.started.any() and job.physics.shape[1] != state_size(task)):
             raise ValueError(f"{job.task} needs {info.act_dim} log_std entries and {state_size(task)}-long states")
         arrays = unflatten(job.policy, info.obs_dim, info.act_dim, job.params)
         policy = NumpyPolicy(arrays, job.obs_mean, job.obs_std, obs_clip=job.obs_clip)
