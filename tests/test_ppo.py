@@ -1,0 +1,100 @@
+"""PPO through the same sweeps, workers and run directories as CMA-ES."""
+
+from __future__ import annotations
+
+import numpy as np
+import yaml
+import zenoh
+
+from orchestrator import sweep
+from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.rundir import RunDir
+from orchestrator.scheduler import Scheduler
+from orchestrator.trials import Trial, run_trials
+from tests.conftest import read_metrics, read_summary, run_cli
+from tests.test_collect import collect_job
+from workers import protocol, session
+from workers.worker import JobRunner
+
+PPO_SWEEP = {
+    "name": "ppo",
+    "algorithm": "ppo",
+    "task": "InvertedPendulum-v5",
+    "policy": {"type": "mlp", "hidden": [32, 32]},
+    "seeds": [0],
+    "budget": {"env_steps": 30_000},
+}
+
+
+def write(tmp_path, **changes):
+    path = tmp_path / "ppo.yaml"
+    path.write_text(yaml.safe_dump({**PPO_SWEEP, **changes}))
+    return path
+
+
+def test_ppo_learns_to_balance_the_pendulum(tmp_path):
+    # CleanRL-style PPO solves InvertedPendulum (1000 per episode) within ~25k steps on these seeds.
+    path = write(tmp_path, seeds=[0, 1])
+    result = run_cli("run", str(path), "--workers", "2", "--run-dir", str(tmp_path / "run"))
+    assert result.returncode == 0, result.stdout + result.stderr
+    metrics = read_metrics(tmp_path / "run", drop_clock=False)
+    for rows in metrics.values():
+        assert rows[0]["mean_return"] < 50
+        assert max(r["mean_return"] or 0 for r in rows[-5:]) >= 500, [r["mean_return"] for r in rows]
+        assert rows[-1]["env_steps"] == 15 * 2048
+        assert {
+            "policy_loss",
+            "value_loss",
+            "entropy_loss",
+            "approx_kl",
+            "clip_fraction",
+            "explained_variance",
+            "mean_length",
+            "update_fps",
+        } <= set(rows[-1])
+    for row in read_summary(tmp_path / "run"):
+        assert row["status"] == "finished" and row["best_return"] >= 500
+        policy = np.load(tmp_path / "run" / "trials" / row["id"] / "best_policy.npz", allow_pickle=False)
+        assert policy["weights0"].shape == (32, 4) and policy["weights2"].shape == (1, 32)
+
+
+def test_same_ppo_numbers_with_one_and_with_two_workers(tmp_path):
+    path = write(tmp_path, budget={"iterations": 3}, params={"frames_per_batch": 512, "num_envs": 4})
+    for workers in ("1", "2"):
+        result = run_cli("run", str(path), "--workers", workers, "--run-dir", str(tmp_path / workers))
+        assert result.returncode == 0, result.stdout + result.stderr
+    drop = ("update_fps",)
+    one, two = read_metrics(tmp_path / "1"), read_metrics(tmp_path / "2")
+    assert [{k: v for k, v in r.items() if k not in drop} for r in one["c0-s0"]] == [
+        {k: v for k, v in r.items() if k not in drop} for r in two["c0-s0"]
+    ]
+
+
+def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
+    """A peer posing as a worker returns trajectories whose episode ends do not add up."""
+    good = JobRunner("here").collect(collect_job("x", [0], 64, task="InvertedPendulum-v5"))
+    forged = protocol.encode(good.model_copy(update={"final_at": good.final_at[:0], "final_obs": good.final_obs[:0]}))
+    endpoint = _free_loopback_endpoint()
+    coordinator = zenoh.open(session.config("peer", listen=[endpoint]))
+    impostor = zenoh.open(session.config("client", connect=[endpoint]))
+
+    def answer(query: zenoh.Query) -> None:
+        query.reply(query.key_expr, forged)
+
+    queryable = impostor.declare_queryable(session.job_key("impostor"), answer)
+    token = impostor.liveliness().declare_token(session.worker_token("impostor"))
+    path = write(tmp_path, budget={"iterations": 2}, params={"frames_per_batch": 128, "num_envs": 2})
+    trial = Trial(sweep.load(path).trials[0], 0)
+    rundir = RunDir.create(tmp_path / "run", {})
+    try:
+        run_trials([trial], Scheduler(coordinator, max_attempts=2), rundir)
+    finally:
+        rundir.close()
+        token.undeclare()
+        queryable.undeclare()
+        impostor.close()
+        coordinator.close()
+    [row] = read_summary(tmp_path / "run")
+    assert row["status"] == "failed" and "rejected reply" in row["reason"] and "final_at" in row["reason"]
+    assert row["iterations"] == 0 and trial.algorithm.iteration == 0
+    assert (tmp_path / "run" / "trials" / row["id"] / "metrics.jsonl").read_text() == ""
