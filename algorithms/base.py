@@ -7,7 +7,7 @@ depend only on its config and seed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -40,7 +40,9 @@ class Policy:
     params: np.ndarray
     obs_mean: np.ndarray
     obs_std: np.ndarray
-    mean_return: float
+    mean_return: float | None
+    extras: dict[str, np.ndarray] = field(default_factory=dict)  # e.g. PPO's log_std and obs_clip
+    torch_state: dict[str, Any] | None = None  # the learner's own module, where there is one
 
 
 class Algorithm(Protocol):
@@ -50,8 +52,8 @@ class Algorithm(Protocol):
     def tell(self, results: list[Evaluated]) -> dict[str, float]:
         """Results in request order; returns the iteration's metrics (algorithm-specific keys)."""
 
-    def best(self) -> Policy | None:
-        """The best policy seen so far."""
+    def policies(self) -> dict[str, Policy]:
+        """The policies to keep, by name ("best": the best seen so far; PPO adds "latest")."""
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly where it is (deep copies, no I/O)."""

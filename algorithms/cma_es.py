@@ -86,8 +86,8 @@ class CmaEs:
             "sigma": float(self.es.sigma),
         }
 
-    def best(self) -> Policy | None:
-        return self.best_policy
+    def policies(self) -> dict[str, Policy]:
+        return {} if self.best_policy is None else {"best": self.best_policy}
 
     def state_dict(self) -> dict[str, Any]:
         return copy.deepcopy(

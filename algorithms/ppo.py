@@ -12,6 +12,7 @@ bootstrapping on truncation but not on termination, orthogonal init.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from typing import Any
 
@@ -84,6 +85,7 @@ class Ppo:
         self.iteration = 0
         self.best_policy: Policy | None = None
         self.asked: list[Collect] = []
+        self.collecting: Policy | None = None
 
     def log_std(self) -> np.ndarray:
         return self.scale.state_independent_scale.detach().numpy().copy()
@@ -96,8 +98,9 @@ class Ppo:
     def ask(self) -> list[Collect]:
         frames = self.params.frames_per_batch // self.params.num_envs
         noise_seed = int(self.rng.integers(2**62))
-        params, log_std = self.flat_params(), self.log_std()
-        obs_mean, obs_std = self.obs_norm.mean.copy(), self.obs_norm.std()
+        self.collecting = self._policy(None)  # the policy this batch is collected with
+        params, log_std = self.collecting.params, self.collecting.extras["log_std"]
+        obs_mean, obs_std = self.collecting.obs_mean, self.collecting.obs_std
         self.asked = [
             Collect(slot, frames, params, log_std, obs_mean, obs_std, OBS_CLIP, self.reset_seed, noise_seed, start)
             for slot, start in enumerate(self.slots)
@@ -176,8 +179,7 @@ class Ppo:
         lengths = np.concatenate([r.episode_lengths for r in results])
         mean_return = float(returns.mean()) if len(returns) else None
         if mean_return is not None and (self.best_policy is None or mean_return > self.best_policy.mean_return):
-            request = self.asked[0]
-            self.best_policy = Policy(request.params.copy(), request.obs_mean, request.obs_std, mean_return)
+            self.best_policy = dataclasses.replace(self.collecting, mean_return=mean_return)
         self.asked = []
         update_s = time.perf_counter() - started
         return {
@@ -195,8 +197,19 @@ class Ppo:
             "update_fps": obs.shape[0] * obs.shape[1] / update_s,
         }
 
-    def best(self) -> Policy | None:
-        return self.best_policy
+    def policies(self) -> dict[str, Policy]:
+        return {"latest": self._policy(None)} | ({} if self.best_policy is None else {"best": self.best_policy})
+
+    def _policy(self, mean_return: float | None) -> Policy:
+        """The current policy (the mean network, its log_std and normalizer), as collection runs it."""
+        return Policy(
+            self.flat_params(),
+            self.obs_norm.mean.copy(),
+            self.obs_norm.std(),
+            mean_return,
+            {"log_std": self.log_std(), "obs_clip": np.float64(OBS_CLIP)},
+            copy.deepcopy({"mean_net": self.mean_net.state_dict(), "scale": self.scale.state_dict()}),
+        )
 
     def state_dict(self) -> dict[str, Any]:
         return copy.deepcopy(

@@ -123,7 +123,7 @@ def bare_loop(task: Task) -> dict:
             steps[seed] += metrics["env_steps"]
         seconds += time.perf_counter() - started
         if seed == SEEDS[0]:
-            best = algorithm.best()
+            best = algorithm.policies()["best"]
     return {"steps": steps, "seconds": seconds, "best": best}
 
 

@@ -62,11 +62,18 @@ class RunDir:
     def append_metrics(self, trial_id: str, row: dict[str, Any]) -> None:
         self._metrics[trial_id].write(json.dumps(row) + "\n")
 
-    def save_policy(self, trial_id: str, arrays: dict[str, np.ndarray]) -> None:
-        path = self.trial_dir(trial_id) / "best_policy.npz"
-        tmp = path.with_name(".best_policy.tmp.npz")
+    def save_policy(self, trial_id: str, name: str, arrays: dict[str, np.ndarray], torch_state: Any = None) -> None:
+        """`<name>_policy.npz` for numpy, and `<name>_policy.pt` (a torch state dict) where there is one."""
+        folder = self.trial_dir(trial_id)
+        tmp = folder / f".{name}_policy.tmp.npz"
         np.savez(tmp, **arrays)
-        os.replace(tmp, path)
+        os.replace(tmp, folder / f"{name}_policy.npz")
+        if torch_state is not None:
+            import torch  # only learners with torch modules hand one over
+
+            tmp = folder / f".{name}_policy.tmp.pt"
+            torch.save(torch_state, tmp)
+            os.replace(tmp, folder / f"{name}_policy.pt")
 
     def write_summary(self, trials: list[dict[str, Any]]) -> None:
         write_atomic(self.path / SUMMARY, json.dumps({"trials": trials}, indent=2).encode())

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from algorithms.base import Policy
 from orchestrator.jobs import JOB_KINDS, JobKind
 from orchestrator.registry import ALGORITHMS, TrialShape
 from orchestrator.rundir import RunDir
@@ -149,18 +150,17 @@ class Trial:
         if self.started_at is not None:
             self.elapsed_s = time.monotonic() - self.started_at
 
-    def best_policy_arrays(self) -> dict[str, np.ndarray] | None:
-        best = self.algorithm.best()
-        if best is None:
-            return None
-        arrays = unflatten(self.spec.config.policy, self.info.obs_dim, self.info.act_dim, best.params)
+    def policy_arrays(self, policy: Policy) -> dict[str, np.ndarray]:
+        """A policy as plain numpy arrays (layers, normalizer, action bounds, algorithm extras)."""
+        arrays = unflatten(self.spec.config.policy, self.info.obs_dim, self.info.act_dim, policy.params)
         return {
             **arrays,
-            "obs_mean": best.obs_mean,
-            "obs_std": best.obs_std,
+            "obs_mean": policy.obs_mean,
+            "obs_std": policy.obs_std,
             "act_low": self.info.act_low,
             "act_high": self.info.act_high,
-            "mean_return": np.float64(best.mean_return),
+            **policy.extras,
+            **({} if policy.mean_return is None else {"mean_return": np.float64(policy.mean_return)}),
         }
 
     def summary(self) -> dict[str, Any]:
@@ -200,10 +200,11 @@ def run_trials(trials: list[Trial], scheduler: Scheduler, rundir: RunDir, on_tic
                 continue
             if not trial.take(done.job_id, done.result):
                 continue
-            best_before = trial.best_return
+            before = trial.algorithm.policies()
             rundir.append_metrics(trial.spec.id, trial.finish_iteration())
-            if trial.best_return != best_before:
-                rundir.save_policy(trial.spec.id, trial.best_policy_arrays())
+            for name, policy in trial.algorithm.policies().items():
+                if policy is not before.get(name):
+                    rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
             if trial.active:
                 _submit(trial, scheduler)
         on_tick()
