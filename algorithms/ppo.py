@@ -112,7 +112,8 @@ class Ppo:
         return torch.from_numpy(np.clip((obs - request.obs_mean) / request.obs_std, -OBS_CLIP, OBS_CLIP))
 
     def _scaled_rewards(self, rewards: np.ndarray, ended: np.ndarray) -> np.ndarray:
-        """Rewards over the std of the running discounted return (gymnasium's NormalizeReward)."""
+        """Rewards over the running std of the discounted return, reset at episode ends (CleanRL's
+        NormalizeReward), one merge per step and slot in slot order."""
         scaled = np.empty_like(rewards)
         for t in range(rewards.shape[1]):
             self.discounted = self.discounted * self.params.gamma + rewards[:, t]

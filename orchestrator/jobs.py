@@ -97,6 +97,12 @@ def _episodes_of_rows(result: protocol.Trajectories) -> list[slice]:
     return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
+def _same(a, b, scalars: tuple[str, ...], arrays: tuple[str, ...]) -> bool:
+    return all(getattr(a, k) == getattr(b, k) for k in scalars) and all(
+        np.array_equal(getattr(a, k), getattr(b, k)) for k in arrays
+    )
+
+
 @dataclass(frozen=True)
 class JobKind:
     build: Callable  # (job id, trial config, requests) -> job message
@@ -112,24 +118,15 @@ JOB_KINDS: dict[type, JobKind] = {
         protocol.RolloutResult,
         _evaluated,
         lambda reply: reply.returns.shape[0],
-        lambda a, b: np.array_equal(a.obs_mean, b.obs_mean) and np.array_equal(a.obs_std, b.obs_std),
+        lambda a, b: _same(a, b, (), ("obs_mean", "obs_std")),
     ),
     Collect: JobKind(
         _collect_job,
         protocol.Trajectories,
         _collected,
         lambda reply: reply.obs.shape[0],
-        lambda a, b: (
-            (a.frames, a.obs_clip, a.reset_seed, a.noise_seed) == (b.frames, b.obs_clip, b.reset_seed, b.noise_seed)
-            and all(
-                np.array_equal(x, y)
-                for x, y in (
-                    (a.params, b.params),
-                    (a.log_std, b.log_std),
-                    (a.obs_mean, b.obs_mean),
-                    (a.obs_std, b.obs_std),
-                )
-            )
+        lambda a, b: _same(
+            a, b, ("frames", "obs_clip", "reset_seed", "noise_seed"), ("params", "log_std", "obs_mean", "obs_std")
         ),
     ),
 }
