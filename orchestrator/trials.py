@@ -3,8 +3,8 @@
 All trials of a sweep run at once: each holds at most one iteration of jobs in the scheduler, and
 the scheduler serves the trials that are furthest behind first (by iteration, then trial number).
 Trials thus advance together, and to the end of the run other trials' jobs fill the gaps that one
-iteration's stragglers would leave on idle workers. A trial's numbers depend only
-on its config and seed: results are applied in job order whatever order replies arrive in.
+iteration's stragglers would leave on idle workers. A trial's numbers depend only on its config
+and seed: results are applied in request order whatever order replies arrive in.
 """
 
 from __future__ import annotations
@@ -54,8 +54,8 @@ class Trial:
         self.started_at: float | None = None
         self.elapsed_s = 0.0
         self.steps_per_s = 0.0  # over the last iteration
-        self._kind = None  # how this iteration's requests travel (orchestrator.jobs)
-        self._results: list = []
+        self._kind: JobKind | None = None  # how this iteration's requests travel
+        self._results: list = []  # one per request, None until its job is back
         self._jobs: dict[str, range] = {}  # job id -> the requests it holds
         self._job_seconds = 0.0  # worker time of this iteration's jobs
         self._seconds_per_candidate: float | None = None
@@ -68,11 +68,11 @@ class Trial:
         return list(self._jobs)
 
     def next_jobs(self, workers: int) -> list[tuple[str, bytes, int]]:
-        """Encoded jobs of the next iteration: (job id, payload, candidates in it).
+        """Encoded jobs of the next iteration: (job id, payload, requests in it).
 
-        Candidates are batched so a job lasts about JOB_TARGET_S (judged by the last iteration),
+        Requests are batched so a job lasts about JOB_TARGET_S (judged by the last iteration),
         while every worker still gets two jobs of the iteration. How requests are batched never
-        changes a number: each candidate runs on its own seeds and comes back as its own row.
+        changes a number: each runs on its own seeds and comes back as its own row.
         """
         if self.started_at is None:
             self.started_at, self.status = time.monotonic(), "running"
