@@ -20,6 +20,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/cma_throughput.py
+	$(BIN)/python benchmarks/ppo_throughput.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -53,8 +53,8 @@ class Ppo:
         mean_net = MLP(in_features=obs_dim, out_features=act_dim, num_cells=hidden, activation_class=torch.nn.Tanh)
         _orthogonal(mean_net, 2**0.5, self.torch_rng)
         torch.nn.init.orthogonal_(mean_net[-1].weight, 0.01, generator=self.torch_rng)
-        self.mean_net = mean_net.double()
-        self.scale = AddStateIndependentNormalScale(act_dim, init_value=params.init_log_std).double()  # exp(log_std)
+        self.mean_net = mean_net
+        self.scale = AddStateIndependentNormalScale(act_dim, init_value=params.init_log_std)  # exp(log_std)
         self.actor = ProbabilisticActor(
             TensorDictModule(torch.nn.Sequential(self.mean_net, self.scale), ["observation"], ["loc", "scale"]),
             in_keys=["loc", "scale"],
@@ -64,7 +64,7 @@ class Ppo:
         value_net = MLP(in_features=obs_dim, out_features=1, num_cells=hidden, activation_class=torch.nn.Tanh)
         _orthogonal(value_net, 2**0.5, self.torch_rng)
         torch.nn.init.orthogonal_(value_net[-1].weight, 1.0, generator=self.torch_rng)
-        self.critic = ValueOperator(value_net.double(), in_keys=["observation"])
+        self.critic = ValueOperator(value_net, in_keys=["observation"])
         self.loss = ClipPPOLoss(
             self.actor,
             self.critic,
@@ -73,9 +73,10 @@ class Ppo:
             critic_coeff=params.value_coef,
             loss_critic_type="l2",
             normalize_advantage=True,
+            functional=False,  # plain modules: no per-call parameter swapping, same maths
         )
         self.gae = GAE(gamma=params.gamma, lmbda=params.gae_lambda, value_network=self.critic, average_gae=False)
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=params.lr, eps=1e-5)
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=params.lr, eps=1e-5, foreach=True)
 
         self.obs_norm = ObsNormalizer(obs_dim)
         self.return_norm = ObsNormalizer(1)  # std of the discounted return, for reward scaling
@@ -88,12 +89,14 @@ class Ppo:
         self.collecting: Policy | None = None
 
     def log_std(self) -> np.ndarray:
-        return self.scale.state_independent_scale.detach().numpy().copy()
+        return self.scale.state_independent_scale.detach().numpy().astype(np.float64)
 
     def flat_params(self) -> np.ndarray:
         """The mean network's parameters in the numpy policy layout (weights0, bias0, ...)."""
         linears = [m for m in self.mean_net.modules() if isinstance(m, torch.nn.Linear)]
-        return np.concatenate([t.detach().numpy().ravel() for m in linears for t in (m.weight, m.bias)])
+        return np.concatenate([t.detach().numpy().ravel() for m in linears for t in (m.weight, m.bias)]).astype(
+            np.float64
+        )
 
     def ask(self) -> list[Collect]:
         frames = self.params.frames_per_batch // self.params.num_envs
@@ -109,7 +112,7 @@ class Ppo:
 
     def _normalize(self, obs: np.ndarray) -> torch.Tensor:
         request = self.asked[0]
-        return torch.from_numpy(np.clip((obs - request.obs_mean) / request.obs_std, -OBS_CLIP, OBS_CLIP))
+        return torch.from_numpy(np.clip((obs - request.obs_mean) / request.obs_std, -OBS_CLIP, OBS_CLIP)).float()
 
     def _scaled_rewards(self, rewards: np.ndarray, ended: np.ndarray) -> np.ndarray:
         """Rewards over the running std of the discounted return, reset at episode ends (CleanRL's
@@ -136,10 +139,10 @@ class Ppo:
         batch = TensorDict(
             {
                 "observation": self._normalize(obs),
-                "action": torch.from_numpy(np.stack([r.actions for r in results])),
+                "action": torch.from_numpy(np.stack([r.actions for r in results])).float(),
                 "next": {
                     "observation": self._normalize(next_obs),
-                    "reward": torch.from_numpy(rewards)[..., None],
+                    "reward": torch.from_numpy(rewards).float()[..., None],
                     "terminated": torch.from_numpy(terminated)[..., None],
                     "done": torch.from_numpy(ended)[..., None],
                 },
@@ -162,7 +165,7 @@ class Ppo:
                 total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
                 self.optimizer.zero_grad()
                 total.backward()
-                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm, foreach=True)
                 self.optimizer.step()
                 for key in stats:
                     stats[key].append(float(losses[key].detach()))
