@@ -21,7 +21,6 @@ from workers.threads import pin_single_thread  # noqa: E402
 pin_single_thread()  # as a worker does, so the bare loop runs the same code path
 
 import json  # noqa: E402
-import platform  # noqa: E402
 import re  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
@@ -33,6 +32,7 @@ from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
 
 from algorithms.base import Evaluated  # noqa: E402
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
@@ -59,15 +59,6 @@ seeds: {SEEDS}
 budget: {{episodes: {EPISODES}}}
 params: {{popsize: {PARAMS.popsize}, eval_episodes: {PARAMS.eval_episodes}}}
 """
-
-
-def machine() -> str:
-    cpuinfo = Path("/proc/cpuinfo").read_text()
-    model = next((line.split(":", 1)[1].strip() for line in cpuinfo.splitlines() if line.startswith("model name")), "?")
-    return (
-        f"nproc {len(os.sched_getaffinity(0))}, {model}; Python {platform.python_version()}, "
-        f"mujoco {mujoco.__version__}, numpy {np.__version__}; load average {os.getloadavg()[0]:.2f} at start"
-    )
 
 
 def cli_run(sweep: Path, run_dir: Path) -> dict:
@@ -182,7 +173,7 @@ def alternate(repeat: int, *measures):
 
 def main() -> None:
     began = time.perf_counter()
-    print(f"machine: {machine()}")
+    print(f"machine: {describe({'mujoco': mujoco.__version__, 'numpy': np.__version__})}")
     task = Task(TASK)
     info = task.info
     runs, bares, rollouts, raws = [], [], [], []

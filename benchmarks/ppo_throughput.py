@@ -17,7 +17,6 @@ import os
 _CLI_ENV = dict(os.environ)  # the CLI runs as a user would start it, not with this process's settings
 
 import json  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -27,6 +26,7 @@ from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
 import torchrl  # noqa: E402
+from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
 from tensordict.nn import TensorDictModule  # noqa: E402
 from tensordict.nn.distributions import AddStateIndependentNormalScale  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
@@ -56,15 +56,6 @@ seeds: [0]
 budget: {{env_steps: {FRAMES}}}
 params: {{frames_per_batch: {FRAMES_PER_BATCH}, minibatch_size: {MINIBATCH}, epochs: {EPOCHS}}}
 """
-
-
-def machine() -> str:
-    cpuinfo = Path("/proc/cpuinfo").read_text()
-    model = next((line.split(":", 1)[1].strip() for line in cpuinfo.splitlines() if line.startswith("model name")), "?")
-    return (
-        f"nproc {len(os.sched_getaffinity(0))}, {model}; Python {platform.python_version()}, "
-        f"torch {torch.__version__}, torchrl {torchrl.__version__}; load average {os.getloadavg()[0]:.2f} at start"
-    )
 
 
 def choreograph(sweep: Path, run_dir: Path) -> dict:
@@ -149,7 +140,7 @@ def torchrl_ppo(seed: int) -> dict:
 def main() -> None:
     began = time.perf_counter()
     torch.set_num_threads(1)
-    print(f"machine: {machine()}")
+    print(f"machine: {describe({'torch': torch.__version__, 'torchrl': torchrl.__version__})}")
     runs, bares = [], []
     with tempfile.TemporaryDirectory(prefix="ppo-throughput-") as tmp:
         sweep = Path(tmp) / "sweep.yaml"
