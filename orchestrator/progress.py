@@ -19,20 +19,6 @@ def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
-def _budget_used(trial: Trial) -> float:
-    budget = trial.spec.config.budget
-    used = [
-        used / limit
-        for limit, used in (
-            (budget.episodes, trial.episodes),
-            (budget.env_steps, trial.env_steps),
-            (budget.iterations, trial.iteration),
-        )
-        if limit
-    ]
-    return min(1.0, max(used))
-
-
 class Progress:
     def __init__(self, trials: list[Trial], scheduler: Scheduler, endpoint: str, console: Console):
         self.trials, self.scheduler, self.endpoint = trials, scheduler, endpoint
@@ -92,7 +78,7 @@ class Progress:
                 str(t.spec.seed),
                 t.status,
                 str(t.iteration),
-                f"{_budget_used(t):.0%}",
+                f"{min(1.0, t.budget_used()):.0%}",
                 _fmt(t.best_return),
                 f"{t.steps_per_s:,.0f}",
             )

@@ -134,16 +134,18 @@ class Trial:
             self.status = "finished"
         return row
 
-    def budget_reached(self) -> bool:
+    def budget_used(self) -> float:
+        """How far along the budget the trial is: 1.0 once any of its limits is reached."""
         budget = self.spec.config.budget
-        return any(
-            limit is not None and used >= limit
-            for limit, used in (
-                (budget.episodes, self.episodes),
-                (budget.env_steps, self.env_steps),
-                (budget.iterations, self.iteration),
-            )
+        pairs = (
+            (budget.episodes, self.episodes),
+            (budget.env_steps, self.env_steps),
+            (budget.iterations, self.iteration),
         )
+        return max(used / limit for limit, used in pairs if limit is not None)
+
+    def budget_reached(self) -> bool:
+        return self.budget_used() >= 1.0
 
     def fail(self, reason: str) -> None:
         self.status, self.reason = "failed", reason
