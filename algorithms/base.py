@@ -56,9 +56,12 @@ class Algorithm(Protocol):
         """The policies to keep, by name ("best": the best seen so far; PPO adds "latest")."""
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue exactly where it is (deep copies, no I/O)."""
+        """Everything needed to continue exactly where it is, between iterations: deep copies of plain
+        data only (dicts, lists, tuples, numbers, strings, numpy arrays, torch tensors), so that it
+        can be stored without pickling."""
 
-    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from a state_dict() of an algorithm built with the same params and seed."""
 
 
 @dataclass(frozen=True)

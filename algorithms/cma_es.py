@@ -6,11 +6,16 @@ return minus `alive_bonus` per step, which keeps CMA-ES from settling on standin
 that pay for being alive (ARS's trick); reported returns stay the true returns. Observation
 statistics of all episodes are merged in candidate order after each iteration (ARS-style
 normalization), and the next iteration's candidates run with the updated normalizer.
+
+The state is plain data: rather than pycma's object (which only pickles), it holds the fitness
+values told so far. pycma is deterministic given its `randn` stream, so replaying those tells on a
+fresh instance rebuilds it exactly; the mean it must arrive at is kept as a check.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import warnings
 from typing import Any
 
@@ -47,15 +52,20 @@ class _Randn:
 class CmaEs:
     def __init__(self, params: CmaEsParams, n_params: int, obs_dim: int, seed: int):
         self.params = params
-        cma_seed, episode_seed = np.random.SeedSequence(seed).spawn(2)
-        options = {"randn": _Randn(np.random.default_rng(cma_seed)), "verbose": -9, "seed": np.nan}
-        if params.popsize is not None:
-            options["popsize"] = params.popsize
-        self.es = cma.CMAEvolutionStrategy(np.zeros(n_params), params.sigma0, options)
+        self.n_params = n_params
+        self.cma_seed, episode_seed = np.random.SeedSequence(seed).spawn(2)
+        self.es = self._new_es()
         self.episode_rng = np.random.default_rng(episode_seed)
         self.normalizer = ObsNormalizer(obs_dim)
         self.asked: list[np.ndarray] = []
+        self.told: list[np.ndarray] = []  # the fitness values of every tell, for the state
         self.best_policy: Policy | None = None
+
+    def _new_es(self) -> cma.CMAEvolutionStrategy:
+        options = {"randn": _Randn(np.random.default_rng(self.cma_seed)), "verbose": -9, "seed": np.nan}
+        if self.params.popsize is not None:
+            options["popsize"] = self.params.popsize
+        return cma.CMAEvolutionStrategy(np.zeros(self.n_params), self.params.sigma0, options)
 
     def ask(self) -> list[Evaluate]:
         self.asked = [np.ascontiguousarray(x) for x in self.es.ask()]
@@ -72,7 +82,8 @@ class CmaEs:
         top = int(np.argmax(returns))
         if self.best_policy is None or returns[top] > self.best_policy.mean_return:
             self.best_policy = Policy(self.asked[top].copy(), obs_mean, obs_std, float(returns[top]))
-        self.es.tell(self.asked, [-f for f in fitness])  # pycma minimizes
+        self.told.append(-np.array(fitness))  # pycma minimizes
+        self.es.tell(self.asked, list(self.told[-1]))
         if self.params.normalize_obs:
             for r in results:
                 self.normalizer.merge(r.obs_count, r.obs_mean, r.obs_m2)
@@ -92,17 +103,23 @@ class CmaEs:
     def state_dict(self) -> dict[str, Any]:
         return copy.deepcopy(
             {
-                "es": self.es,
+                "told": self.told,
+                "es_mean": self.es.mean,
                 "episode_rng": self.episode_rng.bit_generator.state,
                 "normalizer": self.normalizer.state_dict(),
-                "best_policy": self.best_policy,
+                "best_policy": None if self.best_policy is None else dataclasses.asdict(self.best_policy),
             }
         )
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         state = copy.deepcopy(state)
-        self.es = state["es"]
+        es = self._new_es()
+        for fitness in state["told"]:
+            es.tell(es.ask(), list(fitness))
+        if not np.array_equal(es.mean, state["es_mean"]):
+            raise ValueError("replaying the told fitness values does not rebuild pycma's state (another pycma?)")
+        self.es, self.told = es, list(state["told"])
         self.episode_rng.bit_generator.state = state["episode_rng"]
         self.normalizer.load_state_dict(state["normalizer"])
-        self.best_policy = state["best_policy"]
+        self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])
         self.asked = []

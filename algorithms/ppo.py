@@ -225,10 +225,10 @@ class Ppo:
                 "obs_norm": self.obs_norm.state_dict(),
                 "return_norm": self.return_norm.state_dict(),
                 "discounted": self.discounted,
-                "slots": self.slots,
+                "slots": [dataclasses.asdict(slot) for slot in self.slots],
                 "reset_seed": self.reset_seed,
                 "iteration": self.iteration,
-                "best_policy": self.best_policy,
+                "best_policy": None if self.best_policy is None else dataclasses.asdict(self.best_policy),
             }
         )
 
@@ -240,10 +240,8 @@ class Ppo:
         self.rng.bit_generator.state = state["rng"]
         self.obs_norm.load_state_dict(state["obs_norm"])
         self.return_norm.load_state_dict(state["return_norm"])
-        self.discounted, self.slots = state["discounted"], state["slots"]
-        self.reset_seed, self.iteration, self.best_policy = (
-            state["reset_seed"],
-            state["iteration"],
-            state["best_policy"],
-        )
+        self.discounted = state["discounted"]
+        self.slots = [SlotStart(**slot) for slot in state["slots"]]
+        self.reset_seed, self.iteration = state["reset_seed"], state["iteration"]
+        self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])
         self.asked = []

@@ -35,18 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="set a dotted key, e.g. -o params.popsize=32 -o task=Hopper-v5",
     )
-    run.add_argument(
-        "--workers",
-        type=_non_negative,
-        default=os.cpu_count() or 1,
-        help="local worker processes to start (default: CPU count; 0: only external workers)",
-    )
-    run.add_argument(
-        "--listen",
-        default=None,
-        metavar="ENDPOINT",
-        help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: loopback, free port)",
-    )
+    _worker_flags(run)
     run.add_argument("--run-dir", type=Path, default=None, help="default: runs/<name>-<UTC timestamp>")
 
     worker = commands.add_parser("worker", help="serve a running coordinator")
@@ -55,15 +44,43 @@ def main(argv: list[str] | None = None) -> int:
         "--procs", type=_positive, default=os.cpu_count() or 1, help="worker processes (default: CPU count)"
     )
 
+    resume = commands.add_parser("resume", help="continue a run directory from its checkpoints")
+    resume.add_argument("run_dir", type=Path)
+    resume.add_argument(
+        "-o",
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extend the budget, e.g. -o budget.episodes=2000 (only budget.* and checkpoint.* may change)",
+    )
+    resume.add_argument("--add-seeds", metavar="SEEDS", help="add trials for these seeds, e.g. 5,6")
+    _worker_flags(resume)
+
     status = commands.add_parser("status", help="the trial table of a run directory")
     status.add_argument("run_dir", type=Path)
 
     args = parser.parse_args(argv)
     try:
-        return {"run": _run, "worker": _worker, "status": _status}[args.command](args)
+        return {"run": _run, "resume": _resume, "worker": _worker, "status": _status}[args.command](args)
     except UserError as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
         return exc.exit_code
+
+
+def _worker_flags(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--workers",
+        type=_non_negative,
+        default=os.cpu_count() or 1,
+        help="local worker processes to start (default: CPU count; 0: only external workers)",
+    )
+    command.add_argument(
+        "--listen",
+        default=None,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: loopback, free port)",
+    )
 
 
 def _non_negative(text: str) -> int:
@@ -96,75 +113,116 @@ def _free_loopback_endpoint() -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from orchestrator import local_workers, sweep
-    from orchestrator.progress import Progress, summary_table
+    stop = _Stop.install()
+    from orchestrator import sweep
     from orchestrator.rundir import RunDir, default_path
-    from orchestrator.scheduler import Scheduler
-    from orchestrator.trials import Trial, run_trials
-    from workers import session
+    from orchestrator.trials import Trial
 
     plan = sweep.load(args.sweep, args.override)
     listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
-    # Local workers reach a wildcard listener through loopback.
-    local = listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
     trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
-    try:
-        zsession = zenoh.open(session.config("peer", listen=[listen]))
-    except zenoh.ZError as exc:
-        raise UserError(f"--listen {listen}: cannot listen there: {exc}") from None
+    zsession = _open_session(listen)
     try:
         rundir = RunDir.create(args.run_dir or default_path(plan.trials[0].config.name), plan.resolved)
     except UserError:
         zsession.close()
         raise
+    return _drive(f"{len(trials)} trials of {args.sweep}", trials, plan, rundir, zsession, listen, args.workers, stop)
+
+
+def _resume(args: argparse.Namespace) -> int:
+    stop = _Stop.install()
+    from orchestrator import resume
+    from orchestrator.rundir import RunDir
+    from orchestrator.trials import Trial
+
+    add_seeds = resume.parse_seeds(args.add_seeds) if args.add_seeds else []
+    listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
+    rundir = RunDir.open(args.run_dir)
+    try:
+        ran, plan = resume.load(rundir, args.override, add_seeds)
+        trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
+        resume.restore(trials, ran, rundir, lambda text: console.print(f"[yellow]warning:[/yellow] {text}"))
+        rundir.write_sweep(plan.resolved)
+        zsession = _open_session(listen)
+    except BaseException:
+        rundir.close()
+        raise
+    todo = sum(trial.active for trial in trials)
+    what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
+    return _drive(what, trials, plan, rundir, zsession, listen, args.workers, stop)
+
+
+def _open_session(listen: str):
+    import zenoh
+
+    from workers import session
+
+    try:
+        return zenoh.open(session.config("peer", listen=[listen]))
+    except zenoh.ZError as exc:
+        raise UserError(f"--listen {listen}: cannot listen there: {exc}") from None
+
+
+def _drive(what, trials, plan, rundir, zsession, listen: str, workers: int, stop: _Stop) -> int:
+    """Serve the trials with local workers (and any that connect) until they end or a stop."""
+    from orchestrator import local_workers
+    from orchestrator.progress import Progress, summary_table
+    from orchestrator.scheduler import Scheduler
+    from orchestrator.trials import run_trials
+
     console.print(
-        f"choreograph: {len(trials)} trials of {args.sweep}; coordinator on [bold]{listen}[/bold]; "
-        f"results in {rundir.path}",
-        highlight=False,
+        f"choreograph: {what}; coordinator on [bold]{listen}[/bold]; results in {rundir.path}", highlight=False
     )
+    # Local workers reach a wildcard listener through loopback.
+    local = listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
     scheduler = Scheduler(zsession)
     # Worker output goes to a file: several processes writing to one terminal garble the live table.
     worker_log = open(rundir.path / "workers.log", "ab")
-    procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
-    outcome = None
+    procs = local_workers.spawn(workers, local, wait_s=60, log=worker_log)
+
+    def stopping() -> str | None:
+        if stop.signal is not None:
+            return f"interrupted by {signal.Signals(stop.signal).name}"
+        if procs and scheduler.workers == 0 and all(proc.poll() is not None for proc in procs):
+            return f"all local workers exited and none other is connected; see {rundir.path / 'workers.log'}"
+        return None
+
     try:
         with Progress(trials, scheduler, listen, console) as progress:
-
-            def tick() -> None:
-                progress.tick()
-                if procs and scheduler.workers == 0 and all(proc.poll() is not None for proc in procs):
-                    raise _WorkersExited
-
-            run_trials(trials, scheduler, rundir, on_tick=tick)
-    except KeyboardInterrupt:
-        outcome = "interrupted"
-    except _WorkersExited:
-        outcome = f"all local workers exited and none other is connected; see {rundir.path / 'workers.log'}"
+            reason = run_trials(trials, scheduler, rundir, plan.checkpoint, on_tick=progress.tick, stop=stopping)
     finally:
         local_workers.stop(procs)
         worker_log.close()
         zsession.close()
-    if outcome is not None:
-        for trial in trials:
-            if trial.active:
-                trial.status = "interrupted"
-        rundir.write_summary([t.summary() for t in trials])
-    rundir.close()
+        rundir.close()
     rows = [t.summary() for t in trials]
     console.print(summary_table(rows))
     console.print(f"results: {rundir.path} (summary.json, trials/<id>/metrics.jsonl, best_policy.npz)", highlight=False)
-    if outcome == "interrupted":
-        return 130
-    if outcome is not None:
-        console.print(f"[red]error:[/red] {outcome}", highlight=False)
-        return 1
+    if reason is not None:
+        console.print(f"[red]stopped:[/red] {reason}; continue with: choreograph resume {rundir.path}", highlight=False)
+        return 128 + stop.signal if stop.signal is not None else 1
     return 1 if any(row["status"] == "failed" for row in rows) else 0
 
 
-class _WorkersExited(Exception):
-    pass
+class _Stop:
+    """SIGINT/SIGTERM: the first asks the run to checkpoint and stop; a second one exits at once
+    (what is checkpointed still resumes)."""
+
+    def __init__(self):
+        self.signal: int | None = None
+
+    @classmethod
+    def install(cls) -> _Stop:
+        stop = cls()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, stop._handle)
+        return stop
+
+    def _handle(self, signum, frame) -> None:
+        if self.signal is not None:
+            os._exit(128 + signum)
+        self.signal = signum
 
 
 def _worker(args: argparse.Namespace) -> int:
@@ -190,10 +248,19 @@ def _interrupt(signum, frame):
 
 def _status(args: argparse.Namespace) -> int:
     from orchestrator.progress import summary_table
-    from orchestrator.rundir import read_summary
+    from orchestrator.rundir import latest_checkpoint, lock_holder, read_summary
 
     rows = read_summary(args.run_dir)
+    holder = lock_holder(args.run_dir)
+    for row in rows:
+        if holder is None and row["status"] in ("pending", "running"):
+            row["status"] = "interrupted"  # its coordinator died without saying so
+        if row["status"] in ("interrupted", "failed"):
+            found = latest_checkpoint(args.run_dir / "trials" / row["id"] / "checkpoints", lambda text: None)
+            start = f"iteration {found[0]['iteration']}" if found else "the start"
+            row["status"] += f" (resumable from {start})"
     console.print(summary_table(rows))
+    console.print(f"coordinator: {holder}" if holder else "no coordinator runs on this directory", highlight=False)
     return 0
 
 

@@ -26,21 +26,36 @@ class TrialShape:
     iterations: int | None  # budget
 
 
+def _ppo_iterations(params: PpoParams, shape: TrialShape) -> int | None:
+    limits = [shape.iterations, shape.env_steps and math.ceil(shape.env_steps / params.frames_per_batch)]
+    known = [n for n in limits if n]
+    return min(known) if known else None
+
+
 def _ppo(params: PpoParams, shape: TrialShape) -> Algorithm:
     from algorithms.ppo import Ppo  # torch loads only when a trial needs it
 
-    limits = [shape.iterations, shape.env_steps and math.ceil(shape.env_steps / params.frames_per_batch)]
-    known = [n for n in limits if n]
-    return Ppo(params, shape.obs_dim, shape.act_dim, shape.hidden, shape.seed, min(known) if known else None)
+    return Ppo(params, shape.obs_dim, shape.act_dim, shape.hidden, shape.seed, _ppo_iterations(params, shape))
 
 
 @dataclass(frozen=True)
 class AlgorithmEntry:
     params: type[BaseModel]
     build: Callable[[BaseModel, TrialShape], Algorithm]
+    # What of the budget the algorithm's numbers depend on (None: nothing), and why: a resumed run
+    # may extend a budget only where this stays the same.
+    horizon: Callable[[BaseModel, TrialShape], tuple[str, object] | None] = lambda params, shape: None
 
 
 ALGORITHMS: dict[str, AlgorithmEntry] = {
     "cma_es": AlgorithmEntry(CmaEsParams, lambda p, s: CmaEs(p, s.n_params, s.obs_dim, s.seed)),
-    "ppo": AlgorithmEntry(PpoParams, _ppo),
+    "ppo": AlgorithmEntry(
+        PpoParams,
+        _ppo,
+        lambda p, s: (
+            ("params.anneal_lr anneals the learning rate over the budget", _ppo_iterations(p, s))
+            if p.anneal_lr
+            else None
+        ),
+    ),
 }

@@ -5,12 +5,21 @@ RUN_DIR/summary.json               {"trials": [{id, seed, config, status, ...}, 
 RUN_DIR/trials/<id>/config.yaml    the trial's resolved config
 RUN_DIR/trials/<id>/metrics.jsonl  one JSON object per iteration
 RUN_DIR/trials/<id>/best_policy.npz  best policy so far: plain numpy arrays, no pickle
+RUN_DIR/trials/<id>/checkpoints/<iteration>.ckpt  the trial's whole state (orchestrator.checkpoints)
+RUN_DIR/.lock                      held (flock) by the coordinator that owns the directory
+
+Every file a reader may see half-written is written whole to a temporary name, fsynced and
+renamed. The lock is an advisory flock: the kernel drops it when its holder dies, even by
+SIGKILL, so a crashed coordinator never leaves a stale lock behind.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import socket
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -18,9 +27,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from orchestrator import checkpoints
 from orchestrator.errors import UserError
 
 SUMMARY = "summary.json"
+SWEEP = "sweep.yaml"
+LOCK = ".lock"
 
 
 def default_path(name: str) -> Path:
@@ -35,20 +47,76 @@ def write_atomic(path: Path, data: bytes) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(path: Path) -> None:
+    """Make a rename in `path` survive a crash of the machine, not only of the process."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _try_lock(path: Path) -> int | None:
+    """An fd holding the directory's lock, or None when another process holds it."""
+    fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def lock_holder(path: Path) -> str | None:
+    """Who holds the run directory now ("pid 12 on host, since ..."), or None when nobody does."""
+    if not (path / LOCK).exists():
+        return None
+    fd = _try_lock(path)
+    if fd is not None:
+        os.close(fd)
+        return None
+    return (path / LOCK).read_text().strip() or "another process"
 
 
 class RunDir:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, lock_fd: int):
         self.path = path
+        self._lock_fd = lock_fd
         self._metrics: dict[str, Any] = {}
 
     @classmethod
     def create(cls, path: Path, resolved_sweep: dict[str, Any]) -> RunDir:
-        if path.exists() and any(path.iterdir()):
+        if path.exists() and any(p.name != LOCK for p in path.iterdir()):
             raise UserError(f"{path}: the run directory exists and is not empty; pick another --run-dir")
-        (path / "trials").mkdir(parents=True, exist_ok=True)
-        (path / "sweep.yaml").write_text(yaml.safe_dump(resolved_sweep, sort_keys=False))
-        return cls(path)
+        path.mkdir(parents=True, exist_ok=True)
+        rundir = cls(path, cls._lock(path))
+        (path / "trials").mkdir(exist_ok=True)
+        rundir.write_sweep(resolved_sweep)
+        return rundir
+
+    @classmethod
+    def open(cls, path: Path) -> RunDir:
+        """An existing run directory, to resume."""
+        if not (path / SWEEP).is_file() or not (path / SUMMARY).is_file():
+            raise UserError(f"{path}: not a run directory (expected {SWEEP} and {SUMMARY} in it)")
+        return cls(path, cls._lock(path))
+
+    @staticmethod
+    def _lock(path: Path) -> int:
+        fd = _try_lock(path)
+        if fd is None:
+            holder = (path / LOCK).read_text().strip() or "another process"
+            raise UserError(f"{path}: the run directory is in use by a live coordinator ({holder}); stop it first")
+        started = datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {started}\n".encode(), 0)
+        return fd
+
+    def write_sweep(self, resolved_sweep: dict[str, Any]) -> None:
+        write_atomic(self.path / SWEEP, yaml.safe_dump(resolved_sweep, sort_keys=False).encode())
 
     def trial_dir(self, trial_id: str) -> Path:
         return self.path / "trials" / trial_id
@@ -61,6 +129,41 @@ class RunDir:
 
     def append_metrics(self, trial_id: str, row: dict[str, Any]) -> None:
         self._metrics[trial_id].write(json.dumps(row) + "\n")
+
+    def restore_metrics(self, trial_id: str, iterations: int) -> list[dict[str, Any]]:
+        """Cut a trial's metrics back to its first `iterations` rows (those a checkpoint covers;
+        later ones will be computed again) and return them."""
+        path = self.trial_dir(trial_id) / "metrics.jsonl"
+        lines = path.read_bytes().split(b"\n") if path.exists() else []
+        rows = []
+        for number, line in enumerate(lines[:iterations], 1):
+            try:
+                row = json.loads(line)
+            except ValueError:
+                row = None
+            if not isinstance(row, dict) or row.get("iteration") != number:
+                raise UserError(f"{path}:{number}: expected the metrics row of iteration {number}, got {line[:80]!r}")
+            rows.append(row)
+        if len(rows) < iterations:
+            raise UserError(f"{path}: {len(rows)} rows, but the trial's checkpoint is at iteration {iterations}")
+        write_atomic(path, b"".join(line + b"\n" for line in lines[:iterations]))
+        return rows
+
+    def sync_metrics(self, trial_id: str) -> None:
+        f = self._metrics[trial_id]
+        f.flush()
+        os.fsync(f.fileno())
+
+    def checkpoint_dir(self, trial_id: str) -> Path:
+        return self.trial_dir(trial_id) / "checkpoints"
+
+    def write_checkpoint(self, trial_id: str, iteration: int, data: bytes, keep: int) -> None:
+        """Write one, then drop all but the newest `keep`."""
+        folder = self.checkpoint_dir(trial_id)
+        folder.mkdir(exist_ok=True)
+        write_atomic(folder / f"{iteration:08d}.ckpt", data)
+        for old in checkpoint_files(folder)[keep:]:
+            old.unlink()
 
     def save_policy(self, trial_id: str, name: str, arrays: dict[str, np.ndarray], torch_state: Any = None) -> None:
         """`<name>_policy.npz` for numpy, and `<name>_policy.pt` (a torch state dict) where there is one."""
@@ -82,6 +185,29 @@ class RunDir:
         for f in self._metrics.values():
             f.close()
         self._metrics.clear()
+        os.close(self._lock_fd)
+
+
+def checkpoint_files(folder: Path) -> list[Path]:
+    """A trial's checkpoints, newest first (temporaries of interrupted writes start with a dot)."""
+    found = [p for p in folder.glob("[0-9]*.ckpt") if p.stem.isdigit()] if folder.is_dir() else []
+    return sorted(found, key=lambda p: int(p.stem), reverse=True)
+
+
+def latest_checkpoint(folder: Path, warn: Callable[[str], None]) -> tuple[dict, Any] | None:
+    """(meta, state) of the newest intact checkpoint in `folder`; a damaged one is reported and
+    skipped for the one before it."""
+    for path in checkpoint_files(folder):
+        try:
+            meta, state = checkpoints.decode(path.read_bytes())
+        except (OSError, checkpoints.CheckpointError) as exc:
+            warn(f"{path}: damaged checkpoint skipped ({exc})")
+            continue
+        if not isinstance(meta, dict) or meta.get("iteration") != int(path.stem):
+            warn(f"{path}: damaged checkpoint skipped (its header does not match its name)")
+            continue
+        return meta, state
+    return None
 
 
 def read_summary(path: Path) -> list[dict[str, Any]]:
@@ -94,4 +220,11 @@ def read_summary(path: Path) -> list[dict[str, Any]]:
         raise UserError(f"{summary}: cannot read it: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("trials"), list):
         raise UserError(f"{summary}: expected an object with a 'trials' list")
+    for i, row in enumerate(data["trials"]):
+        if not (isinstance(row, dict) and all(isinstance(row.get(key), kind) for key, kind in _SUMMARY_ROW.items())):
+            expected = ", ".join(f"{key} ({kind.__name__})" for key, kind in _SUMMARY_ROW.items())
+            raise UserError(f"{summary}: trials[{i}]: expected an object with {expected}")
     return data["trials"]
+
+
+_SUMMARY_ROW = {"id": str, "seed": int, "config": dict, "status": str, "episodes": int, "env_steps": int}

@@ -53,6 +53,15 @@ class Budget(BaseModel):
         return self
 
 
+class CheckpointSpec(BaseModel):
+    """How often each trial's state is saved, and how many saves are kept (older ones are the
+    fallback when the newest turns out damaged)."""
+
+    model_config = ConfigDict(extra="forbid")
+    every: PositiveInt = Field(10, description="iterations between checkpoints")
+    keep: int = Field(3, ge=2, description="checkpoints kept per trial")
+
+
 class SweepSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     grid: dict[str, list[Any]] = Field(default_factory=dict)
@@ -64,7 +73,7 @@ class SweepSpec(BaseModel):
         for key, values in axes.items():
             if not _DOTTED.match(key):
                 raise ValueError(f"{key!r} is not a dotted key path such as params.sigma0")
-            if key.split(".")[0] in ("sweep", "seeds", "name"):
+            if key.split(".")[0] in ("sweep", "seeds", "name", "checkpoint"):
                 raise ValueError(f"{key!r} cannot be swept")
             if not values:
                 raise ValueError(f"{key!r} needs at least one value")
@@ -105,9 +114,14 @@ class TrialConfig(BaseModel):
         return ALGORITHMS[self.algorithm].params.model_validate(self.params)
 
 
+# Keys of a sweep file that shape the run rather than any one trial.
+RUN_KEYS = ("seeds", "sweep", "checkpoint")
+
+
 class SweepFile(TrialConfig):
     seeds: list[NonNegativeInt] = Field(min_length=1)
     sweep: SweepSpec = Field(default_factory=SweepSpec)
+    checkpoint: CheckpointSpec = Field(default_factory=CheckpointSpec)
 
     @field_validator("seeds")
     @classmethod
@@ -132,6 +146,7 @@ class Sweep:
     source: str
     resolved: dict[str, Any]  # the sweep file with overrides applied
     trials: list[TrialSpec]
+    checkpoint: CheckpointSpec
 
 
 _DOTTED = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -179,7 +194,7 @@ def load(path: str | Path, overrides: list[str] = ()) -> Sweep:
             origins[tuple(key.split("."))] = (f"sweep.{kind}.{key}", lines.get(("sweep", kind, key)))
     trials, problems = [], []
     for config_index, varied in enumerate(_combinations(base.sweep)):
-        trial_raw = {key: value for key, value in copy.deepcopy(raw).items() if key not in ("seeds", "sweep")}
+        trial_raw = {key: value for key, value in copy.deepcopy(raw).items() if key not in RUN_KEYS}
         for key, value in varied.items():
             _set_dotted(trial_raw, key, value, path, f"sweep key {key}")
         try:
@@ -197,7 +212,7 @@ def load(path: str | Path, overrides: list[str] = ()) -> Sweep:
             trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params))
     if problems:
         raise UserError("\n".join(dict.fromkeys(problems)))
-    return Sweep(str(path), raw, trials)
+    return Sweep(str(path), raw, trials, base.checkpoint)
 
 
 def _short(value: Any) -> str:

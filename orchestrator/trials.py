@@ -5,21 +5,28 @@ the scheduler serves the trials that are furthest behind first (by iteration, th
 Trials thus advance together, and to the end of the run other trials' jobs fill the gaps that one
 iteration's stragglers would leave on idle workers. A trial's numbers depend only on its config
 and seed: results are applied in request order whatever order replies arrive in.
+
+Every `checkpoint.every` iterations, at its end, and when the run stops early, a trial's state as of
+its last completed iteration goes to a checkpoint. A resumed trial continues from there exactly:
+the iterations after it are computed again, with the same numbers.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from algorithms.base import Policy
+from orchestrator import checkpoints
+from orchestrator.errors import UserError
 from orchestrator.jobs import JOB_KINDS, JobKind
 from orchestrator.registry import ALGORITHMS, TrialShape
-from orchestrator.rundir import RunDir
+from orchestrator.rundir import RunDir, latest_checkpoint
 from orchestrator.scheduler import Scheduler
-from orchestrator.sweep import TrialSpec
+from orchestrator.sweep import Budget, CheckpointSpec, TrialSpec
 from workers import protocol
 from workers.policies import num_params, unflatten
 from workers.tasks import task_info
@@ -30,22 +37,26 @@ SUMMARY_EVERY_S = 2.0
 JOB_TARGET_S = 0.05
 
 
+def trial_shape(spec: TrialSpec) -> TrialShape:
+    config = spec.config
+    info = task_info(config.task)
+    return TrialShape(
+        obs_dim=info.obs_dim,
+        act_dim=info.act_dim,
+        n_params=num_params(config.policy, info.obs_dim, info.act_dim),
+        hidden=list(getattr(config.policy, "hidden", [])),
+        seed=spec.seed,
+        env_steps=config.budget.env_steps,
+        iterations=config.budget.iterations,
+    )
+
+
 class Trial:
     def __init__(self, spec: TrialSpec, index: int):
         self.spec = spec
         self.index = index
-        config = spec.config
-        self.info = task_info(config.task)
-        shape = TrialShape(
-            obs_dim=self.info.obs_dim,
-            act_dim=self.info.act_dim,
-            n_params=num_params(config.policy, self.info.obs_dim, self.info.act_dim),
-            hidden=list(getattr(config.policy, "hidden", [])),
-            seed=spec.seed,
-            env_steps=config.budget.env_steps,
-            iterations=config.budget.iterations,
-        )
-        self.algorithm = ALGORITHMS[config.algorithm].build(spec.params, shape)
+        self.info = task_info(spec.config.task)
+        self.algorithm = ALGORITHMS[spec.config.algorithm].build(spec.params, trial_shape(spec))
         self.status = "pending"
         self.reason: str | None = None
         self.iteration = self.episodes = self.env_steps = 0
@@ -59,6 +70,7 @@ class Trial:
         self._jobs: dict[str, range] = {}  # job id -> the requests it holds
         self._job_seconds = 0.0  # worker time of this iteration's jobs
         self._seconds_per_candidate: float | None = None
+        self.checkpoint: int | None = None  # iteration of the newest checkpoint on disk
 
     @property
     def active(self) -> bool:
@@ -75,7 +87,7 @@ class Trial:
         changes a number: each runs on its own seeds and comes back as its own row.
         """
         if self.started_at is None:
-            self.started_at, self.status = time.monotonic(), "running"
+            self.started_at, self.status = time.monotonic() - self.elapsed_s, "running"
         requests = self.algorithm.ask()
         self._kind = JOB_KINDS[type(requests[0])]
         self._results = [None] * len(requests)
@@ -136,16 +148,35 @@ class Trial:
 
     def budget_used(self) -> float:
         """How far along the budget the trial is: 1.0 once any of its limits is reached."""
-        budget = self.spec.config.budget
-        pairs = (
-            (budget.episodes, self.episodes),
-            (budget.env_steps, self.env_steps),
-            (budget.iterations, self.iteration),
-        )
-        return max(used / limit for limit, used in pairs if limit is not None)
+        return budget_used(self.spec.config.budget, self.iteration, self.episodes, self.env_steps)
 
     def budget_reached(self) -> bool:
         return self.budget_used() >= 1.0
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue from the end of the last completed iteration."""
+        return {
+            "iteration": self.iteration,
+            "episodes": self.episodes,
+            "env_steps": self.env_steps,
+            "best_return": self.best_return,
+            "last_mean_return": self.last_mean_return,
+            "elapsed_s": self.elapsed_s,
+            "seconds_per_candidate": self._seconds_per_candidate,
+            "algorithm": self.algorithm.state_dict(),
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.algorithm.load_state_dict(state["algorithm"])
+        self.iteration, self.episodes, self.env_steps = state["iteration"], state["episodes"], state["env_steps"]
+        self.best_return, self.last_mean_return = state["best_return"], state["last_mean_return"]
+        self.elapsed_s, self._seconds_per_candidate = state["elapsed_s"], state["seconds_per_candidate"]
+        self.status = "finished" if self.iteration and self.budget_reached() else "pending"
+
+    def checkpoint_meta(self) -> dict[str, Any]:
+        """What a checkpoint must match to continue this trial: its id and its config bar the budget
+        (a resumed run may extend the budget)."""
+        return {"trial": self.spec.id, "config": self.spec.config.model_dump(mode="json", exclude={"budget"})}
 
     def fail(self, reason: str) -> None:
         self.status, self.reason = "failed", reason
@@ -177,21 +208,43 @@ class Trial:
             "best_return": self.best_return,
             "final_mean_return": self.last_mean_return,
             "elapsed_s": round(self.elapsed_s, 3),
+            "checkpoint": self.checkpoint,
         }
         if self.reason is not None:
             row["reason"] = self.reason
         return row
 
 
-def run_trials(trials: list[Trial], scheduler: Scheduler, rundir: RunDir, on_tick=lambda: None) -> None:
-    """Drive every trial to its budget (or failure)."""
+def budget_used(budget: Budget, iteration: int, episodes: int, env_steps: int) -> float:
+    pairs = ((budget.episodes, episodes), (budget.env_steps, env_steps), (budget.iterations, iteration))
+    return max(used / limit for limit, used in pairs if limit is not None)
+
+
+def run_trials(
+    trials: list[Trial],
+    scheduler: Scheduler,
+    rundir: RunDir,
+    checkpoint: CheckpointSpec,
+    on_tick: Callable[[], None] = lambda: None,
+    stop: Callable[[], str | None] = lambda: None,
+) -> str | None:
+    """Drive every active trial to its budget (or failure). `stop` is asked between events; when
+    it gives a reason, every trial's last completed iteration is checkpointed, the unfinished ones
+    are marked interrupted, and that reason is returned (None when all trials ended)."""
     by_id = {trial.spec.id: trial for trial in trials}
+    # Each trial's state as of its last completed iteration, until a checkpoint holds it.
+    unsaved: dict[str, dict[str, Any]] = {}
     for trial in trials:
         rundir.start_trial(trial.spec.id, trial.spec.config.model_dump(mode="json") | {"seed": trial.spec.seed})
-        _submit(trial, scheduler)
+        if trial.active:
+            _submit(trial, scheduler)
     rundir.write_summary([t.summary() for t in trials])
     last_summary = time.monotonic()
+    reason = None
     while any(trial.active for trial in trials):
+        reason = stop()
+        if reason is not None:
+            break
         for done in scheduler.wait(0.25):
             trial = by_id[done.job_id.split("/", 1)[0]]
             if not trial.active:
@@ -199,6 +252,7 @@ def run_trials(trials: list[Trial], scheduler: Scheduler, rundir: RunDir, on_tic
             if done.error is not None:
                 scheduler.cancel(trial.job_ids())
                 trial.fail(f"job {done.job_id}: {done.error}")
+                _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
                 continue
             if not trial.take(done.job_id, done.result):
                 continue
@@ -207,13 +261,56 @@ def run_trials(trials: list[Trial], scheduler: Scheduler, rundir: RunDir, on_tic
             for name, policy in trial.algorithm.policies().items():
                 if policy is not before.get(name):
                     rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
+            unsaved[trial.spec.id] = trial.state()
+            if trial.iteration % checkpoint.every == 0 or not trial.active:
+                _save(trial, unsaved.pop(trial.spec.id), rundir, checkpoint)
+                last_summary = 0.0  # the summary says which iteration resumes
             if trial.active:
                 _submit(trial, scheduler)
         on_tick()
         if time.monotonic() - last_summary > SUMMARY_EVERY_S:
             rundir.write_summary([t.summary() for t in trials])
             last_summary = time.monotonic()
+    if reason is not None:
+        for trial in trials:
+            scheduler.cancel(trial.job_ids())
+            _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
+            if trial.active:
+                trial.status = "interrupted"
     rundir.write_summary([t.summary() for t in trials])
+    return reason
+
+
+def resume_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Put a trial back where its newest intact checkpoint left it (or at the start when it has
+    none), with its metrics and policy files to match; returns its metrics rows up to there."""
+    found = latest_checkpoint(rundir.checkpoint_dir(trial.spec.id), warn)
+    if found is None:
+        return rundir.restore_metrics(trial.spec.id, 0)
+    meta, state = found
+    path = rundir.checkpoint_dir(trial.spec.id) / f"{meta['iteration']:08d}.ckpt"
+    expected = trial.checkpoint_meta()
+    for key, value in expected.items():
+        if meta.get(key) != value:
+            raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")
+    try:
+        trial.restore(state)
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError, RuntimeError) as exc:  # intact, not its state
+        raise UserError(f"{path}: does not fit trial {trial.spec.id}: {type(exc).__name__}: {exc}") from None
+    trial.checkpoint = trial.iteration
+    for name, policy in trial.algorithm.policies().items():
+        rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
+    return rundir.restore_metrics(trial.spec.id, trial.iteration)
+
+
+def _save(trial: Trial, state: dict[str, Any] | None, rundir: RunDir, checkpoint: CheckpointSpec) -> None:
+    """Checkpoint `state` (the trial's, as of its last completed iteration), if there is one."""
+    if state is None:
+        return
+    rundir.sync_metrics(trial.spec.id)  # the rows a checkpoint covers are on disk before it is
+    data = checkpoints.encode(trial.checkpoint_meta() | {"iteration": state["iteration"]}, state)
+    rundir.write_checkpoint(trial.spec.id, state["iteration"], data, checkpoint.keep)
+    trial.checkpoint = state["iteration"]
 
 
 def _submit(trial: Trial, scheduler: Scheduler) -> None:

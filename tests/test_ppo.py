@@ -10,6 +10,7 @@ from orchestrator import sweep
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
+from orchestrator.sweep import CheckpointSpec
 from orchestrator.trials import Trial, run_trials
 from tests.conftest import read_metrics, read_summary, run_cli
 from tests.test_collect import collect_job
@@ -87,7 +88,7 @@ def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
     trial = Trial(sweep.load(path).trials[0], 0)
     rundir = RunDir.create(tmp_path / "run", {})
     try:
-        run_trials([trial], Scheduler(coordinator, max_attempts=2), rundir)
+        run_trials([trial], Scheduler(coordinator, max_attempts=2), rundir, CheckpointSpec())
     finally:
         rundir.close()
         token.undeclare()

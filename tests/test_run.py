@@ -16,6 +16,7 @@ from orchestrator import local_workers, sweep
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
+from orchestrator.sweep import CheckpointSpec
 from orchestrator.trials import Trial, run_trials
 from tests.conftest import popen_cli, read_metrics, read_summary, run_cli
 from workers import session
@@ -130,7 +131,7 @@ def test_a_job_failing_inside_a_worker_fails_its_trial_only(sweep_file, tmp_path
     procs = local_workers.spawn(1, endpoint, wait_s=30)
     rundir = RunDir.create(tmp_path / "run", {})
     try:
-        run_trials(trials, Scheduler(zsession), rundir)
+        run_trials(trials, Scheduler(zsession), rundir, CheckpointSpec())
     finally:
         local_workers.stop(procs)
         zsession.close()
