@@ -68,6 +68,8 @@ def decode(data: bytes) -> tuple[dict[str, Any], Any]:
 
 
 def _encode(value: Any, arrays: list[np.ndarray]) -> Any:
+    if isinstance(value, np.ndarray | np.generic):  # first: np.float64 is also a float
+        return {"a" if isinstance(value, np.ndarray) else "s": _add(np.asarray(value), arrays)}
     if value is None or isinstance(value, bool | int | float | str):
         return value
     if isinstance(value, dict):
@@ -77,8 +79,6 @@ def _encode(value: Any, arrays: list[np.ndarray]) -> Any:
     torch = sys.modules.get("torch")  # a tensor can only exist once torch is imported
     if torch is not None and isinstance(value, torch.Tensor):
         return {"T": _add(value.detach().cpu().numpy(), arrays)}
-    if isinstance(value, np.ndarray | np.generic):
-        return {"a" if isinstance(value, np.ndarray) else "s": _add(np.asarray(value), arrays)}
     raise TypeError(f"cannot checkpoint a {type(value).__name__}: algorithms' state must be plain data")
 
 
@@ -89,7 +89,7 @@ def _key(key: Any) -> str | int:
 
 
 def _add(array: np.ndarray, arrays: list[np.ndarray]) -> int:
-    array = np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<"))
+    array = np.asarray(array, dtype=array.dtype.newbyteorder("<"), order="C")  # keeps 0-d arrays 0-d
     if array.dtype.str not in _DTYPES:
         raise TypeError(f"cannot checkpoint an array of dtype {array.dtype}")
     arrays.append(array)

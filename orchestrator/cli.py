@@ -142,7 +142,7 @@ def _resume(args: argparse.Namespace) -> int:
     try:
         ran, plan = resume.load(rundir, args.override, add_seeds)
         trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
-        resume.restore(trials, ran, rundir, lambda text: console.print(f"[yellow]warning:[/yellow] {text}"))
+        resume.restore(trials, ran, rundir, _warn)
         rundir.write_sweep(plan.resolved)
         zsession = _open_session(listen)
     except BaseException:
@@ -151,6 +151,10 @@ def _resume(args: argparse.Namespace) -> int:
     todo = sum(trial.active for trial in trials)
     what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
     return _drive(what, trials, plan, rundir, zsession, listen, args.workers, stop)
+
+
+def _warn(text: str) -> None:
+    console.print(f"[yellow]warning:[/yellow] {text}", highlight=False, soft_wrap=True)
 
 
 def _open_session(listen: str):

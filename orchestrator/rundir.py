@@ -89,11 +89,12 @@ class RunDir:
 
     @classmethod
     def create(cls, path: Path, resolved_sweep: dict[str, Any]) -> RunDir:
-        if path.exists() and any(p.name != LOCK for p in path.iterdir()):
-            raise UserError(f"{path}: the run directory exists and is not empty; pick another --run-dir")
         path.mkdir(parents=True, exist_ok=True)
         rundir = cls(path, cls._lock(path))
-        (path / "trials").mkdir(exist_ok=True)
+        if any(p.name != LOCK for p in path.iterdir()):
+            rundir.close()
+            raise UserError(f"{path}: the run directory exists and is not empty; pick another --run-dir")
+        (path / "trials").mkdir()
         rundir.write_sweep(resolved_sweep)
         return rundir
 
@@ -134,6 +135,7 @@ class RunDir:
         """Cut a trial's metrics back to its first `iterations` rows (those a checkpoint covers;
         later ones will be computed again) and return them."""
         path = self.trial_dir(trial_id) / "metrics.jsonl"
+        path.parent.mkdir(parents=True, exist_ok=True)  # a trial added on resume has no folder yet
         lines = path.read_bytes().split(b"\n") if path.exists() else []
         rows = []
         for number, line in enumerate(lines[:iterations], 1):

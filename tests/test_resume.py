@@ -1,0 +1,312 @@
+"""Resume anything: kill -9 or Ctrl-C at any point, resume, and get the files of a run that never
+stopped; extend finished runs; one coordinator per run directory; no orphan workers."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+import zenoh
+
+from orchestrator import sweep
+from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.rundir import RunDir
+from orchestrator.scheduler import Scheduler
+from orchestrator.trials import Trial, run_trials
+from tests.conftest import FAST_SWEEP, ROOT, popen_cli, read_metrics, read_summary, run_cli
+from workers import session
+
+# PPO's throughput fields differ between any two runs; everything else must not.
+THROUGHPUT = ("update_fps",)
+CMA = {**FAST_SWEEP, "budget": {"iterations": 24}, "checkpoint": {"every": 3}}
+PPO = {
+    "name": "ppo",
+    "algorithm": "ppo",
+    "task": "InvertedPendulum-v5",
+    "policy": {"type": "mlp", "hidden": [16]},
+    "seeds": [0],
+    "budget": {"iterations": 8},
+    "params": {"frames_per_batch": 256, "num_envs": 2, "epochs": 2},
+    "checkpoint": {"every": 3},
+}
+
+
+def write(tmp_path: Path, base: dict, name: str = "sweep.yaml", **changes) -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump({**base, **changes}, sort_keys=False))
+    return path
+
+
+def rows_of(run_dir: Path) -> dict[str, list[dict]]:
+    return {
+        trial: [{k: v for k, v in row.items() if k not in THROUGHPUT} for row in rows]
+        for trial, rows in read_metrics(run_dir).items()
+    }
+
+
+def assert_same_results(run_dir: Path, reference: Path) -> None:
+    assert rows_of(run_dir) == rows_of(reference)
+    assert read_summary(run_dir) == read_summary(reference)
+    for trial in (reference / "trials").iterdir():
+        for name in ("best_policy.npz", "latest_policy.npz"):
+            if (trial / name).exists():
+                a, b = np.load(trial / name), np.load(run_dir / "trials" / trial.name / name)
+                assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a), (trial.name, name)
+
+
+def wait_for(predicate, proc: subprocess.Popen, timeout_s: float = 120) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if proc.poll() is not None:
+            raise AssertionError(f"the coordinator ended first:\n{proc.stdout.read()}")
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out")
+        time.sleep(0.01)
+
+
+def metrics_rows(run_dir: Path, trial: str = "c0-s0") -> int:
+    path = run_dir / "trials" / trial / "metrics.jsonl"
+    return len(path.read_text().splitlines()) if path.exists() else 0
+
+
+def checkpoint_written(run_dir: Path, iteration: int, trial: str = "c0-s0") -> bool:
+    return (run_dir / "trials" / trial / "checkpoints" / f"{iteration:08d}.ckpt").exists()
+
+
+def children(pid: int) -> list[int]:
+    return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+def gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.parametrize("base", [CMA, PPO], ids=["cma_es", "ppo"])
+def test_kill_9_at_several_points_then_resume_gives_the_same_files(tmp_path, base):
+    path = write(tmp_path, base)
+    reference = tmp_path / "reference"
+    result = run_cli("run", str(path), "--workers", "2", "--run-dir", str(reference))
+    assert result.returncode == 0, result.stdout + result.stderr
+
+    run_dir = tmp_path / "killed"
+    proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
+    kill_points = [
+        lambda: metrics_rows(run_dir) >= 2,  # before the first checkpoint: the trial restarts
+        lambda: checkpoint_written(run_dir, 3),  # just as a checkpoint lands
+        lambda: metrics_rows(run_dir) >= 5,  # mid-way between two checkpoints
+    ]
+    for point in kill_points:
+        wait_for(point, proc)
+        proc.kill()
+        proc.wait()
+        proc = popen_cli("resume", str(run_dir), "--workers", "2")
+    output, _ = proc.communicate(timeout=240)
+    assert proc.returncode == 0, output
+    assert_same_results(run_dir, reference)
+
+
+def test_ctrl_c_checkpoints_and_exits_then_resume_finishes_the_same(tmp_path):
+    path = write(tmp_path, CMA, checkpoint={"every": 100})  # only the interrupt writes one
+    reference = tmp_path / "reference"
+    assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(reference)).returncode == 0
+
+    run_dir = tmp_path / "run"
+    proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
+    wait_for(lambda: metrics_rows(run_dir) >= 4, proc)
+    proc.send_signal(signal.SIGINT)
+    started = time.monotonic()
+    output, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and time.monotonic() - started < 10, output
+    assert "interrupted by SIGINT" in output and f"choreograph resume {run_dir}" in output
+    for trial in ("c0-s0", "c0-s1"):  # each trial's last completed iteration is checkpointed
+        assert checkpoint_written(run_dir, metrics_rows(run_dir, trial), trial)
+    status = run_cli("status", str(run_dir))
+    assert status.returncode == 0 and "interrupted (resumable from iteration" in status.stdout, status.stdout
+
+    proc = popen_cli("resume", str(run_dir), "--workers", "2")
+    wait_for(lambda: metrics_rows(run_dir) >= 12, proc)
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.2)  # two signals in a row can reach Python's handler as one
+    proc.send_signal(signal.SIGTERM)  # a second signal: out at once, what is checkpointed resumes
+    proc.wait(timeout=10)
+    assert proc.returncode == 128 + signal.SIGTERM
+    result = run_cli("resume", str(run_dir), "--workers", "2")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert_same_results(run_dir, reference)
+
+
+def test_a_damaged_newest_checkpoint_falls_back_to_the_one_before_with_a_warning(tmp_path):
+    path = write(tmp_path, CMA, budget={"iterations": 9})
+    reference = tmp_path / "reference"
+    assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(reference)).returncode == 0
+    run_dir = tmp_path / "run"
+    assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir)).returncode == 0
+    folder = run_dir / "trials" / "c0-s0" / "checkpoints"
+    newest = folder / "00000009.ckpt"
+    data = bytearray(newest.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    newest.write_bytes(bytes(data))
+    (folder / "00000006.ckpt").write_bytes((folder / "00000006.ckpt").read_bytes()[:-100])  # torn write
+    (folder / ".00000012.ckpt.tmp").write_bytes(b"CHORCKPT half")  # a write that never finished
+
+    result = run_cli("resume", str(run_dir), "--workers", "1")
+    assert result.returncode == 0, result.stdout + result.stderr
+    warnings = " ".join(result.stdout.split())
+    assert f"{newest}: damaged checkpoint skipped (checksum mismatch" in warnings, result.stdout
+    assert "00000006.ckpt: damaged checkpoint skipped" in warnings
+    assert_same_results(run_dir, reference)  # c0-s0 ran iterations 4-9 again
+
+
+def test_one_coordinator_per_run_directory_and_no_orphans_after_kill_9(tmp_path):
+    path = write(tmp_path, CMA, budget={"iterations": 400})
+    run_dir = tmp_path / "run"
+    proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
+    wait_for(lambda: metrics_rows(run_dir) >= 2, proc)
+    for attempt in (["resume", str(run_dir)], ["run", str(path), "--run-dir", str(run_dir)]):
+        busy = run_cli(*attempt, "--workers", "0")
+        assert busy.returncode == 2, busy.stdout + busy.stderr
+        assert f"in use by a live coordinator (pid {proc.pid} on" in " ".join(busy.stdout.split())
+    status = run_cli("status", str(run_dir))
+    assert f"coordinator: pid {proc.pid}" in status.stdout and "running" in status.stdout
+
+    workers = children(proc.pid)
+    assert len(workers) == 2
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 5
+    while not all(gone(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert all(gone(pid) for pid in workers), "local workers outlived their coordinator"
+
+    # The dead coordinator's lock does not block the next one.
+    proc = popen_cli("resume", str(run_dir), "--workers", "1")
+    try:
+        wait_for(lambda: metrics_rows(run_dir) >= 8, proc)
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_external_workers_outlive_a_killed_coordinator_and_serve_the_resumed_run(tmp_path):
+    path = write(tmp_path, CMA, budget={"iterations": 15})
+    reference = tmp_path / "reference"
+    assert run_cli("run", str(path), "--workers", "1", "--run-dir", str(reference)).returncode == 0
+    endpoint = _free_loopback_endpoint()
+    run_dir = tmp_path / "run"
+    worker = popen_cli("worker", "--connect", endpoint, "--procs", "1")
+    late = None
+    try:
+        proc = popen_cli("run", str(path), "--workers", "0", "--listen", endpoint, "--run-dir", str(run_dir))
+        wait_for(lambda: metrics_rows(run_dir) >= 5, proc)
+        proc.kill()
+        proc.wait()
+        assert worker.poll() is None
+        # ... and one more joins the resumed run midway.
+        proc = popen_cli("resume", str(run_dir), "--workers", "0", "--listen", endpoint)
+        wait_for(lambda: metrics_rows(run_dir) >= 8, proc)
+        late = popen_cli("worker", "--connect", endpoint, "--procs", "1")
+        output, _ = proc.communicate(timeout=120)
+        assert proc.returncode == 0, output
+        assert "joined (2 connected)" in output, output
+    finally:
+        for supervisor in (worker, late):
+            if supervisor is not None:
+                supervisor.send_signal(signal.SIGTERM)
+                supervisor.wait(timeout=20)
+    assert_same_results(run_dir, reference)
+
+
+def test_extending_the_budget_and_the_seeds_equals_the_longer_run_from_the_start(tmp_path):
+    long = write(tmp_path, CMA, "long.yaml", seeds=[0, 1, 2], budget={"iterations": 10})
+    short = write(tmp_path, CMA, "short.yaml", seeds=[0, 1], budget={"iterations": 6})
+    assert run_cli("run", str(long), "--workers", "2", "--run-dir", str(tmp_path / "long")).returncode == 0
+    assert run_cli("run", str(short), "--workers", "2", "--run-dir", str(tmp_path / "short")).returncode == 0
+    result = run_cli("resume", str(tmp_path / "short"), "-o", "budget.iterations=10", "--add-seeds", "2")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert_same_results(tmp_path / "short", tmp_path / "long")
+    assert yaml.safe_load((tmp_path / "short" / "sweep.yaml").read_text())["seeds"] == [0, 1, 2]
+
+
+def test_ppo_extends_only_where_the_longer_run_would_have_the_same_numbers(tmp_path):
+    annealed = write(tmp_path, PPO, "annealed.yaml", budget={"iterations": 3})
+    assert run_cli("run", str(annealed), "--workers", "2", "--run-dir", str(tmp_path / "a")).returncode == 0
+    refused = run_cli("resume", str(tmp_path / "a"), "-o", "budget.iterations=5")
+    assert refused.returncode == 2 and "params.anneal_lr anneals the learning rate" in refused.stdout, refused.stdout
+
+    params = {**PPO["params"], "anneal_lr": False}
+    long = write(tmp_path, PPO, "long.yaml", params=params, budget={"iterations": 5})
+    short = write(tmp_path, PPO, "short.yaml", params=params, budget={"iterations": 3})
+    assert run_cli("run", str(long), "--workers", "2", "--run-dir", str(tmp_path / "long")).returncode == 0
+    assert run_cli("run", str(short), "--workers", "2", "--run-dir", str(tmp_path / "short")).returncode == 0
+    result = run_cli("resume", str(tmp_path / "short"), "-o", "budget.iterations=5", "--workers", "2")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert_same_results(tmp_path / "short", tmp_path / "long")
+
+
+def test_resume_refuses_what_it_cannot_honour_with_exit_2(tmp_path):
+    run_dir = tmp_path / "run"
+    assert (
+        run_cli("run", str(write(tmp_path, CMA, budget={"iterations": 6})), "--run-dir", str(run_dir)).returncode == 0
+    )
+    cases = {
+        ("-o", "params.sigma0=1.0"): "can change only budget.* and checkpoint.*",
+        ("-o", "budget.iterations=3"): "a budget can only grow on resume",
+        ("--add-seeds", "1,2"): "seed 1 is already in the run",
+        ("--add-seeds", "x"): "expected non-negative integers",
+        ("-o", "checkpoint.keep=1"): "checkpoint.keep",
+    }
+    for flags, message in cases.items():
+        result = run_cli("resume", str(run_dir), *flags)
+        assert result.returncode == 2 and message in " ".join(result.stdout.split()), (flags, result.stdout)
+        assert "Traceback" not in result.stdout + result.stderr
+    assert run_cli("resume", str(tmp_path)).returncode == 2  # not a run directory
+
+    forged = run_dir / "trials" / "c0-s0" / "checkpoints" / "00000006.ckpt"
+    other = tmp_path / "other"
+    assert run_cli("run", str(write(tmp_path, PPO, "ppo.yaml")), "--run-dir", str(other)).returncode == 0
+    forged.write_bytes((other / "trials" / "c0-s0" / "checkpoints" / "00000008.ckpt").read_bytes())
+    forged.rename(forged.with_name("00000008.ckpt"))
+    result = run_cli("resume", str(run_dir))
+    assert result.returncode == 2 and "written for another config" in " ".join(result.stdout.split()), result.stdout
+
+
+def test_a_job_that_crashes_every_worker_it_reaches_fails_its_trial(sweep_file, tmp_path):
+    """Peers that die whenever they get a job, respawned as soon as they die: the job runs out of
+    attempts instead of looping."""
+    endpoint = _free_loopback_endpoint()
+    coordinator = zenoh.open(session.config("peer", listen=[endpoint]))
+    crasher = (
+        "import os, time, zenoh\n"
+        "from workers import session\n"
+        f"s = zenoh.open(session.config('client', connect=['{endpoint}']))\n"
+        "name, parent = f'crasher{os.getpid()}', os.getppid()\n"
+        "q = s.declare_queryable(session.job_key(name), lambda query: os._exit(3))\n"
+        "t = s.liveliness().declare_token(session.worker_token(name))\n"
+        "while os.getppid() == parent:\n"
+        "    time.sleep(0.1)\n"
+    )
+    respawn = f"import subprocess, sys\nwhile True:\n    subprocess.run([sys.executable, '-c', {crasher!r}])\n"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    supervisor = subprocess.Popen([sys.executable, "-c", respawn], env=env)
+    trial = Trial(sweep.load(sweep_file(seeds=[0])).trials[0], 0)
+    rundir = RunDir.create(tmp_path / "run", {})
+    try:
+        run_trials([trial], Scheduler(coordinator, max_attempts=2), rundir, sweep.CheckpointSpec())
+    finally:
+        supervisor.kill()  # first: its crasher then exits, and no new one tries to connect
+        supervisor.wait()
+        rundir.close()
+        coordinator.close()
+    [row] = read_summary(tmp_path / "run")
+    assert row["status"] == "failed" and "gave up after 2 attempts" in row["reason"], row
+    assert row["iterations"] == 0
