@@ -83,6 +83,7 @@ class CmaEs:
         if self.best_policy is None or returns[top] > self.best_policy.mean_return:
             self.best_policy = Policy(self.asked[top].copy(), obs_mean, obs_std, float(returns[top]))
         self.told.append(-np.array(fitness))  # pycma minimizes
+        self.told[-1].flags.writeable = False
         self.es.tell(self.asked, list(self.told[-1]))
         if self.params.normalize_obs:
             for r in results:
@@ -101,9 +102,9 @@ class CmaEs:
         return {} if self.best_policy is None else {"best": self.best_policy}
 
     def state_dict(self) -> dict[str, Any]:
-        return copy.deepcopy(
+        # The told values are read-only arrays: sharing them keeps a snapshot O(1) in the run's length.
+        return {"told": list(self.told)} | copy.deepcopy(
             {
-                "told": self.told,
                 "es_mean": self.es.mean,
                 "episode_rng": self.episode_rng.bit_generator.state,
                 "normalizer": self.normalizer.state_dict(),
@@ -118,7 +119,9 @@ class CmaEs:
             es.tell(es.ask(), list(fitness))
         if not np.array_equal(es.mean, state["es_mean"]):
             raise ValueError("replaying the told fitness values does not rebuild pycma's state (another pycma?)")
-        self.es, self.told = es, list(state["told"])
+        self.es, self.told = es, state["told"]
+        for fitness in self.told:
+            fitness.flags.writeable = False
         self.episode_rng.bit_generator.state = state["episode_rng"]
         self.normalizer.load_state_dict(state["normalizer"])
         self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])

@@ -59,9 +59,9 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _try_lock(path: Path) -> int | None:
+def _try_lock(path: Path, flags: int = os.O_RDWR | os.O_CREAT) -> int | None:
     """An fd holding the directory's lock, or None when another process holds it."""
-    fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = os.open(path / LOCK, flags, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -74,11 +74,15 @@ def lock_holder(path: Path) -> str | None:
     """Who holds the run directory now ("pid 12 on host, since ..."), or None when nobody does."""
     if not (path / LOCK).exists():
         return None
-    fd = _try_lock(path)
+    fd = _try_lock(path, os.O_RDONLY)  # a look only: works on a read-only copy too
     if fd is not None:
         os.close(fd)
         return None
     return (path / LOCK).read_text().strip() or "another process"
+
+
+def _in_use(path: Path, holder: str) -> UserError:
+    return UserError(f"{path}: the run directory is in use by a live coordinator ({holder}); stop it first")
 
 
 class RunDir:
@@ -89,11 +93,16 @@ class RunDir:
 
     @classmethod
     def create(cls, path: Path, resolved_sweep: dict[str, Any]) -> RunDir:
-        path.mkdir(parents=True, exist_ok=True)
-        rundir = cls(path, cls._lock(path))
-        if any(p.name != LOCK for p in path.iterdir()):
-            rundir.close()
+        if path.is_dir() and any(p.name != LOCK for p in path.iterdir()):
+            holder = lock_holder(path)
+            if holder is not None:
+                raise _in_use(path, holder)
             raise UserError(f"{path}: the run directory exists and is not empty; pick another --run-dir")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"{path}: cannot create the run directory: {exc.strerror}") from None
+        rundir = cls(path, cls._lock(path))
         (path / "trials").mkdir()
         rundir.write_sweep(resolved_sweep)
         return rundir
@@ -109,8 +118,7 @@ class RunDir:
     def _lock(path: Path) -> int:
         fd = _try_lock(path)
         if fd is None:
-            holder = (path / LOCK).read_text().strip() or "another process"
-            raise UserError(f"{path}: the run directory is in use by a live coordinator ({holder}); stop it first")
+            raise _in_use(path, (path / LOCK).read_text().strip() or "another process")
         started = datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {started}\n".encode(), 0)

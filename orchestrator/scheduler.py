@@ -6,8 +6,9 @@ waits on the network between two jobs; pending jobs go out in the priority order
 (lowest first), to the least loaded worker.
 
 A job whose worker disappears (token deleted: exit, SIGKILL, or a lease that ran out on a frozen
-process), whose query ends without a reply, or whose reply does not decode or does not answer the
-job goes back to the queue.
+process), whose query ends without a reply or times out (a worker that hangs but keeps its lease),
+or whose reply does not decode or does not answer the job goes back to the queue, and then
+prefers workers it has not failed on.
 The first valid reply per job wins, so a late duplicate from a worker thought dead is harmless:
 jobs are seed-deterministic. A job that keeps failing this way `max_attempts` times fails.
 
@@ -48,6 +49,7 @@ class _Job:
     check: Callable[[protocol.Message], str | None]
     attempt: int = 0
     worker: str | None = None
+    failed_on: set[str] = field(default_factory=set)  # workers it was lost, dropped or timed out on
 
 
 @dataclass
@@ -209,6 +211,8 @@ class Scheduler:
         job = self._jobs[job_id]
         if job.worker in self._workers:
             self._workers[job.worker].jobs.discard(job_id)
+        if job.worker is not None:
+            job.failed_on.add(job.worker)
         job.worker = None
         if job.attempt + 1 >= self._max_attempts:
             self._finish(job, Completion(job_id, None, f"gave up after {job.attempt + 1} attempts; last: {reason}"))
@@ -225,11 +229,13 @@ class Scheduler:
             free = [w for w in self._workers.values() if len(w.jobs) < self._per_worker and w.paused_until <= now]
             if not free:
                 return
-            worker = min(free, key=lambda w: (len(w.jobs), w.joined))
             _, _, job_id = heapq.heappop(self._pending)
             job = self._jobs.get(job_id)
             if job is None or job.worker is not None:
                 continue  # cancelled, or a stale queue entry
+            # A retried job prefers a worker it has not failed on: one that hangs keeps its lease
+            # alive, and would otherwise be as likely as any to get the job back.
+            worker = min(free, key=lambda w: (w.id in job.failed_on, len(w.jobs), w.joined))
             job.worker = worker.id
             worker.jobs.add(job_id)
             self.jobs_sent += 1

@@ -15,7 +15,7 @@ import pytest
 import yaml
 import zenoh
 
-from orchestrator import sweep
+from orchestrator import local_workers, sweep
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
@@ -310,3 +310,36 @@ def test_a_job_that_crashes_every_worker_it_reaches_fails_its_trial(sweep_file, 
     [row] = read_summary(tmp_path / "run")
     assert row["status"] == "failed" and "gave up after 2 attempts" in row["reason"], row
     assert row["iterations"] == 0
+
+
+def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_same(sweep_file, tmp_path):
+    """A peer that takes jobs and never answers, while its lease stays alive: only the job
+    timeout notices it."""
+    path = sweep_file(seeds=[0])
+    reference = run_cli("run", str(path), "--workers", "1", "--run-dir", str(tmp_path / "reference"))
+    assert reference.returncode == 0, reference.stdout + reference.stderr
+
+    endpoint = _free_loopback_endpoint()
+    coordinator = zenoh.open(session.config("peer", listen=[endpoint]))
+    hanger = zenoh.open(session.config("client", connect=[endpoint]))
+    held = []  # queries kept open, never answered
+    queryable = hanger.declare_queryable(session.job_key("hanger"), held.append)
+    token = hanger.liveliness().declare_token(session.worker_token("hanger"))
+    procs = local_workers.spawn(1, endpoint, wait_s=30)
+    scheduler = Scheduler(coordinator, job_timeout_s=2.0)
+    while scheduler.workers < 2:
+        scheduler.wait(0.1)
+    trials = [Trial(spec, i) for i, spec in enumerate(sweep.load(path).trials)]
+    rundir = RunDir.create(tmp_path / "run", {})
+    try:
+        run_trials(trials, scheduler, rundir, sweep.CheckpointSpec())
+    finally:
+        rundir.close()
+        local_workers.stop(procs)
+        token.undeclare()
+        queryable.undeclare()
+        hanger.close()
+        coordinator.close()
+    assert held, "the hanging peer got no job"
+    assert read_metrics(tmp_path / "run") == read_metrics(tmp_path / "reference")
+    assert read_summary(tmp_path / "run") == read_summary(tmp_path / "reference")
