@@ -139,7 +139,9 @@ def test_ctrl_c_checkpoints_and_exits_then_resume_finishes_the_same(tmp_path):
     time.sleep(0.2)  # two signals in a row can reach Python's handler as one
     proc.send_signal(signal.SIGTERM)  # a second signal: out at once, what is checkpointed resumes
     proc.wait(timeout=10)
-    assert proc.returncode == 128 + signal.SIGTERM
+    # 143 from our handler; -15 when the first stop was already done and the interpreter, shutting
+    # down, had put the default handler back.
+    assert proc.returncode in (128 + signal.SIGTERM, -signal.SIGTERM)
     result = run_cli("resume", str(run_dir), "--workers", "2")
     assert result.returncode == 0, result.stdout + result.stderr
     assert_same_results(run_dir, reference)
