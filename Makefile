@@ -22,6 +22,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/cma_throughput.py
 	$(BIN)/python benchmarks/ppo_throughput.py
 	$(BIN)/python benchmarks/checkpoint_cost.py
+	$(BIN)/python benchmarks/dashboard_cost.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

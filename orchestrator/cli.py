@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="set a dotted key, e.g. -o params.popsize=32 -o task=Hopper-v5",
     )
-    _worker_flags(run)
+    _serving_flags(run)
     run.add_argument("--run-dir", type=Path, default=None, help="default: runs/<name>-<UTC timestamp>")
 
     worker = commands.add_parser("worker", help="serve a running coordinator")
@@ -52,23 +52,43 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="extend the budget, e.g. -o budget.episodes=2000 (only budget.* and checkpoint.* may change)",
+        help="extend the budget, e.g. -o budget.episodes=2000 (only budget.*, checkpoint.*, dashboard.* may change)",
     )
     resume.add_argument("--add-seeds", metavar="SEEDS", help="add trials for these seeds, e.g. 5,6")
-    _worker_flags(resume)
+    _serving_flags(resume)
 
     status = commands.add_parser("status", help="the trial table of a run directory")
     status.add_argument("run_dir", type=Path)
 
+    dashboard = commands.add_parser("dashboard", help="open a run's saved dashboard in Rerun's viewer")
+    dashboard.add_argument("run_dir", type=Path)
+    dashboard.add_argument(
+        "--serve-web", type=_port, nargs="?", const=9090, metavar="PORT", help="serve the web viewer"
+    )
+
+    replay = commands.add_parser("replay", help="roll out a trial's saved policy and show its motion")
+    replay.add_argument("run_dir", type=Path)
+    replay.add_argument("--trial", required=True, metavar="ID", help="e.g. c0-s1")
+    replay.add_argument(
+        "--iteration", type=_non_negative, help="its best policy as of this iteration (default: the last)"
+    )
+    replay.add_argument("--seed", type=_non_negative, default=0, help="the episode's reset seed (default 0)")
+    shown = replay.add_mutually_exclusive_group()
+    shown.add_argument("--serve-web", type=_port, nargs="?", const=9090, metavar="PORT", help="serve the web viewer")
+    shown.add_argument("--save", type=Path, metavar="FILE.rrd", help="write the recording to a file, show nothing")
+
     args = parser.parse_args(argv)
     try:
-        return {"run": _run, "resume": _resume, "worker": _worker, "status": _status}[args.command](args)
+        commands = {"run": _run, "resume": _resume, "worker": _worker, "status": _status}
+        commands |= {"dashboard": _dashboard, "replay": _replay}
+        return commands[args.command](args)
     except UserError as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
         return exc.exit_code
 
 
-def _worker_flags(command: argparse.ArgumentParser) -> None:
+def _serving_flags(command: argparse.ArgumentParser) -> None:
+    """What `run` and `resume` share: workers, the endpoint, live viewing."""
     command.add_argument(
         "--workers",
         type=_non_negative,
@@ -81,6 +101,26 @@ def _worker_flags(command: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: loopback, free port)",
     )
+    live = command.add_mutually_exclusive_group()
+    live.add_argument("--viewer", action="store_true", help="watch the dashboard live in Rerun's native viewer")
+    live.add_argument(
+        "--serve-web",
+        type=_port,
+        nargs="?",
+        const=9090,
+        metavar="PORT",
+        help="serve Rerun's web viewer on PORT (default 9090; its data on PORT+1) for a browser elsewhere",
+    )
+    live.add_argument(
+        "--connect-viewer", metavar="URL", help="stream to a running viewer, e.g. rerun+http://HOST:9876/proxy"
+    )
+
+
+def _port(text: str) -> int:
+    value = _non_negative(text)
+    if not 1 <= value <= 65534:
+        raise argparse.ArgumentTypeError(f"expected a port number from 1 to 65534, got {text!r}")
+    return value
 
 
 def _non_negative(text: str) -> int:
@@ -127,7 +167,8 @@ def _run(args: argparse.Namespace) -> int:
     except UserError:
         zsession.close()
         raise
-    return _drive(f"{len(trials)} trials of {args.sweep}", trials, plan, rundir, zsession, listen, args.workers, stop)
+    what = f"{len(trials)} trials of {args.sweep}"
+    return _drive(what, trials, plan, rundir, zsession, listen, args, stop, restored={})
 
 
 def _resume(args: argparse.Namespace) -> int:
@@ -142,7 +183,7 @@ def _resume(args: argparse.Namespace) -> int:
     try:
         ran, plan = resume.load(rundir, args.override, add_seeds)
         trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
-        resume.restore(trials, ran, rundir, _warn)
+        restored = resume.restore(trials, ran, rundir, _warn)
         rundir.write_sweep(plan.resolved)
         zsession = _open_session(listen)
     except BaseException:
@@ -150,7 +191,7 @@ def _resume(args: argparse.Namespace) -> int:
         raise
     todo = sum(trial.active for trial in trials)
     what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
-    return _drive(what, trials, plan, rundir, zsession, listen, args.workers, stop)
+    return _drive(what, trials, plan, rundir, zsession, listen, args, stop, restored)
 
 
 def _warn(text: str) -> None:
@@ -168,9 +209,10 @@ def _open_session(listen: str):
         raise UserError(f"--listen {listen}: cannot listen there: {exc}") from None
 
 
-def _drive(what, trials, plan, rundir, zsession, listen: str, workers: int, stop: _Stop) -> int:
+def _drive(what, trials, plan, rundir, zsession, listen: str, args, stop: _Stop, restored: dict) -> int:
     """Serve the trials with local workers (and any that connect) until they end or a stop."""
     from orchestrator import local_workers
+    from orchestrator.dashboard import Dashboard, Live
     from orchestrator.progress import Progress, summary_table
     from orchestrator.scheduler import Scheduler
     from orchestrator.trials import run_trials
@@ -183,7 +225,11 @@ def _drive(what, trials, plan, rundir, zsession, listen: str, workers: int, stop
     scheduler = Scheduler(zsession)
     # Worker output goes to a file: several processes writing to one terminal garble the live table.
     worker_log = open(rundir.path / "workers.log", "ab")
-    procs = local_workers.spawn(workers, local, wait_s=60, log=worker_log)
+    procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
+    live = Live(viewer=args.viewer, serve_web=args.serve_web, connect=args.connect_viewer)
+    dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, live)
+    for trial in trials:
+        dashboard.replay(trial, restored.get(trial.spec.id, []))
 
     def stopping() -> str | None:
         if stop.signal is not None:
@@ -194,8 +240,17 @@ def _drive(what, trials, plan, rundir, zsession, listen: str, workers: int, stop
 
     try:
         with Progress(trials, scheduler, listen, console) as progress:
-            reason = run_trials(trials, scheduler, rundir, plan.checkpoint, on_tick=progress.tick, stop=stopping)
+            reason = run_trials(
+                trials,
+                scheduler,
+                rundir,
+                plan.checkpoint,
+                on_tick=progress.tick,
+                stop=stopping,
+                observer=dashboard,
+            )
     finally:
+        dashboard.close()
         local_workers.stop(procs)
         worker_log.close()
         zsession.close()
@@ -265,6 +320,59 @@ def _status(args: argparse.Namespace) -> int:
             row["status"] += f" (resumable from {start})"
     console.print(summary_table(rows))
     console.print(f"coordinator: {holder}" if holder else "no coordinator runs on this directory", highlight=False)
+    return 0
+
+
+def _rerun_binary() -> str:
+    import shutil
+
+    beside = Path(sys.executable).with_name("rerun")  # rerun-sdk installs it next to python
+    found = str(beside) if beside.exists() else shutil.which("rerun")
+    if found is None:
+        raise UserError("the rerun viewer is not installed (pip install rerun-sdk)")
+    return found
+
+
+def _dashboard(args: argparse.Namespace) -> int:
+    from orchestrator.dashboard import VIEWER_MEMORY
+
+    files = sorted(str(p) for p in (args.run_dir / "dashboard").glob("*.rrd"))
+    if not files:
+        raise UserError(f"{args.run_dir / 'dashboard'}: no recordings (*.rrd) to open")
+    web = ["--serve-web", "--web-viewer-port", str(args.serve_web)] if args.serve_web else []
+    rerun = _rerun_binary()
+    os.execv(rerun, [rerun, "--memory-limit", VIEWER_MEMORY, *web, *files])
+
+
+def _replay(args: argparse.Namespace) -> int:
+    import rerun as rr
+
+    from orchestrator import replay
+    from orchestrator.dashboard import APP_IDS, Live, motion_blueprint
+
+    config, job = replay.motion_job(args.run_dir, args.trial, args.iteration, args.seed)
+    rec = rr.RecordingStream(APP_IDS["motion"], recording_id=f"replay-{args.trial}-{args.iteration}-{args.seed}")
+    if args.save is not None:
+        sinks = [rr.FileSink(args.save)]
+    else:
+        [sinks] = Live(viewer=args.serve_web is None, serve_web=args.serve_web).sinks(1)
+    rec.set_sinks(*sinks)
+    rec.send_blueprint(motion_blueprint(replay.root_body(config, args.trial)))
+    motion = replay.record(config, job, rec)
+    rec.flush(timeout_sec=10.0)
+    console.print(
+        f"replay of {args.trial} ({'iteration ' + str(args.iteration) if args.iteration is not None else 'best'}"
+        f" policy, seed {args.seed}): {len(motion.xpos) - 1} steps, return {motion.episode_return:.1f}",
+        highlight=False,
+    )
+    if args.serve_web is not None:
+        console.print("serving the replay; Ctrl-C to stop", highlight=False)
+        try:
+            while True:
+                time.sleep(1)
+        except KeyboardInterrupt:
+            pass
+    rec.disconnect()
     return 0
 
 

@@ -45,10 +45,11 @@ class AlgorithmEntry:
     # What of the budget the algorithm's numbers depend on (None: nothing), and why: a resumed run
     # may extend a budget only where this stays the same.
     horizon: Callable[[BaseModel, TrialShape], tuple[str, object] | None] = lambda params, shape: None
+    internals: tuple[str, ...] = ()  # metrics of the algorithm's own state, for the dashboard
 
 
 ALGORITHMS: dict[str, AlgorithmEntry] = {
-    "cma_es": AlgorithmEntry(CmaEsParams, lambda p, s: CmaEs(p, s.n_params, s.obs_dim, s.seed)),
+    "cma_es": AlgorithmEntry(CmaEsParams, lambda p, s: CmaEs(p, s.n_params, s.obs_dim, s.seed), internals=("sigma",)),
     "ppo": AlgorithmEntry(
         PpoParams,
         _ppo,

@@ -8,6 +8,7 @@ equals one started with the larger budget or the extra seeds from the beginning.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import yaml
 
@@ -17,7 +18,7 @@ from orchestrator.registry import ALGORITHMS
 from orchestrator.rundir import SWEEP, RunDir
 from orchestrator.trials import Trial, budget_used, resume_trial, trial_shape
 
-CHANGEABLE = ("budget", "checkpoint")
+CHANGEABLE = ("budget", "checkpoint", "dashboard")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -34,7 +35,7 @@ def load(rundir: RunDir, overrides: list[str], add_seeds: list[int]) -> tuple[sw
         key, _ = sweep.parse_override(item)
         if key.split(".")[0] not in CHANGEABLE:
             raise UserError(
-                f"-o {item}: a resumed run can change only budget.* and checkpoint.*; {key} is fixed by "
+                f"-o {item}: a resumed run can change only budget.*, checkpoint.* and dashboard.*; {key} is fixed by "
                 "what already ran (start a new run to change it)"
             )
     path = rundir.path / SWEEP
@@ -46,12 +47,15 @@ def load(rundir: RunDir, overrides: list[str], add_seeds: list[int]) -> tuple[sw
     return ran, sweep.load(path, [*overrides, *more])
 
 
-def restore(trials: list[Trial], ran: sweep.Sweep, rundir: RunDir, warn: Callable[[str], None]) -> None:
-    """Bring every trial back to its newest checkpoint; raises UserError when the new budget cannot
-    continue what ran."""
+def restore(
+    trials: list[Trial], ran: sweep.Sweep, rundir: RunDir, warn: Callable[[str], None]
+) -> dict[str, list[dict[str, Any]]]:
+    """Bring every trial back to its newest checkpoint, and return each one's metrics rows up to
+    there; raises UserError when the new budget cannot continue what ran."""
     ran_by_id = {spec.id: spec for spec in ran.trials}
+    restored = {}
     for trial in trials:
-        rows = resume_trial(trial, rundir, warn)
+        rows = restored[trial.spec.id] = resume_trial(trial, rundir, warn)
         before = ran_by_id.get(trial.spec.id)
         if before is None:
             continue  # an added seed: a new trial
@@ -71,3 +75,4 @@ def restore(trials: list[Trial], ran: sweep.Sweep, rundir: RunDir, warn: Callabl
                     f"already run (reached at iteration {row['iteration']}, checkpointed at {rows[-1]['iteration']}); "
                     "a budget can only grow on resume"
                 )
+    return restored

@@ -62,6 +62,13 @@ class CheckpointSpec(BaseModel):
     keep: int = Field(3, ge=2, description="checkpoints kept per trial")
 
 
+class DashboardSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    motion_every: NonNegativeInt = Field(
+        25, description="record the motion of each trial's best policy every N iterations (0: never)"
+    )
+
+
 class SweepSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     grid: dict[str, list[Any]] = Field(default_factory=dict)
@@ -73,7 +80,7 @@ class SweepSpec(BaseModel):
         for key, values in axes.items():
             if not _DOTTED.match(key):
                 raise ValueError(f"{key!r} is not a dotted key path such as params.sigma0")
-            if key.split(".")[0] in ("sweep", "seeds", "name", "checkpoint"):
+            if key.split(".")[0] in ("sweep", "seeds", "name", "checkpoint", "dashboard"):
                 raise ValueError(f"{key!r} cannot be swept")
             if not values:
                 raise ValueError(f"{key!r} needs at least one value")
@@ -115,13 +122,14 @@ class TrialConfig(BaseModel):
 
 
 # Keys of a sweep file that shape the run rather than any one trial.
-RUN_KEYS = ("seeds", "sweep", "checkpoint")
+RUN_KEYS = ("seeds", "sweep", "checkpoint", "dashboard")
 
 
 class SweepFile(TrialConfig):
     seeds: list[NonNegativeInt] = Field(min_length=1)
     sweep: SweepSpec = Field(default_factory=SweepSpec)
     checkpoint: CheckpointSpec = Field(default_factory=CheckpointSpec)
+    dashboard: DashboardSpec = Field(default_factory=DashboardSpec)
 
     @field_validator("seeds")
     @classmethod
@@ -147,6 +155,7 @@ class Sweep:
     resolved: dict[str, Any]  # the sweep file with overrides applied
     trials: list[TrialSpec]
     checkpoint: CheckpointSpec
+    dashboard: DashboardSpec
 
 
 _DOTTED = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -212,7 +221,7 @@ def load(path: str | Path, overrides: list[str] = ()) -> Sweep:
             trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params))
     if problems:
         raise UserError("\n".join(dict.fromkeys(problems)))
-    return Sweep(str(path), raw, trials, base.checkpoint)
+    return Sweep(str(path), raw, trials, base.checkpoint, base.dashboard)
 
 
 def _short(value: Any) -> str:

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from orchestrator.errors import UserError
 from orchestrator.jobs import JOB_KINDS, JobKind
 from orchestrator.registry import ALGORITHMS, TrialShape
 from orchestrator.rundir import RunDir, latest_checkpoint
-from orchestrator.scheduler import Scheduler
+from orchestrator.scheduler import Completion, Scheduler
 from orchestrator.sweep import Budget, CheckpointSpec, TrialSpec
 from workers import protocol
 from workers.policies import num_params, unflatten
@@ -35,6 +36,7 @@ SUMMARY_EVERY_S = 2.0
 # Long enough that per-job costs (messages, decoding, policy set-up) stay small next to the
 # rollouts, short enough that jobs still spread evenly over the workers.
 JOB_TARGET_S = 0.05
+SIDE_JOBS_WAIT_S = 30.0
 
 
 def trial_shape(spec: TrialSpec) -> TrialShape:
@@ -215,6 +217,23 @@ class Trial:
         return row
 
 
+@dataclass(frozen=True)
+class SideJob:
+    """A job run for an observer (the dashboard's motion recordings), outside any trial's numbers."""
+
+    job_id: str
+    payload: bytes
+    reply: type[protocol.Message]
+
+
+class Observer(Protocol):
+    def iteration(self, trial: Trial, row: dict[str, Any]) -> list[SideJob]:
+        """A trial's metrics row, as it goes to metrics.jsonl; returns side jobs to run."""
+
+    def side_done(self, completion: Completion) -> None:
+        """A side job came back (or failed: completion.error)."""
+
+
 def budget_used(budget: Budget, iteration: int, episodes: int, env_steps: int) -> float:
     pairs = ((budget.episodes, episodes), (budget.env_steps, env_steps), (budget.iterations, iteration))
     return max(used / limit for limit, used in pairs if limit is not None)
@@ -227,11 +246,16 @@ def run_trials(
     checkpoint: CheckpointSpec,
     on_tick: Callable[[], None] = lambda: None,
     stop: Callable[[], str | None] = lambda: None,
+    observer: Observer | None = None,
 ) -> str | None:
     """Drive every active trial to its budget (or failure). `stop` is asked between events; when
     it gives a reason, every trial's last completed iteration is checkpointed, the unfinished ones
-    are marked interrupted, and that reason is returned (None when all trials ended)."""
+    are marked interrupted, and that reason is returned (None when all trials ended).
+
+    `observer` sees every metrics row and may ask for side jobs, which run at the priority of the
+    trial's next iteration and are waited for (up to SIDE_JOBS_WAIT_S) once the trials end."""
     by_id = {trial.spec.id: trial for trial in trials}
+    side: set[str] = set()  # side jobs in flight
     # Each trial's state as of its last completed iteration, until a checkpoint holds it.
     unsaved: dict[str, dict[str, Any]] = {}
     for trial in trials:
@@ -246,6 +270,10 @@ def run_trials(
         if reason is not None:
             break
         for done in scheduler.wait(0.25):
+            if done.job_id in side:
+                side.discard(done.job_id)
+                observer.side_done(done)
+                continue
             trial = by_id[done.job_id.split("/", 1)[0]]
             if not trial.active:
                 continue
@@ -257,7 +285,11 @@ def run_trials(
             if not trial.take(done.job_id, done.result):
                 continue
             before = trial.algorithm.policies()
-            rundir.append_metrics(trial.spec.id, trial.finish_iteration())
+            row = trial.finish_iteration()
+            rundir.append_metrics(trial.spec.id, row)
+            for job in observer.iteration(trial, row) if observer else ():
+                scheduler.submit(job.job_id, job.payload, job.reply, (trial.iteration, trial.index, -1))
+                side.add(job.job_id)
             for name, policy in trial.algorithm.policies().items():
                 if policy is not before.get(name):
                     rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
@@ -271,6 +303,14 @@ def run_trials(
         if time.monotonic() - last_summary > SUMMARY_EVERY_S:
             rundir.write_summary([t.summary() for t in trials])
             last_summary = time.monotonic()
+    deadline = time.monotonic() + SIDE_JOBS_WAIT_S
+    while side and reason is None and time.monotonic() < deadline:
+        for done in scheduler.wait(0.25):
+            if done.job_id in side:
+                side.discard(done.job_id)
+                observer.side_done(done)
+        reason = stop()
+    scheduler.cancel(list(side))
     if reason is not None:
         for trial in trials:
             scheduler.cancel(trial.job_ids())

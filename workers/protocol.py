@@ -247,6 +247,56 @@ class Trajectories(Message):
         return self
 
 
+class MotionJob(Message):
+    """Record one episode of a policy, acting on its mean (no exploration noise), for the dashboard:
+    the world pose of every body at every frame."""
+
+    KIND: ClassVar[str] = "motion_job"
+    ARRAYS: ClassVar[dict[str, tuple[str, int]]] = {"params": ("<f8", 1), "obs_mean": ("<f8", 1), "obs_std": ("<f8", 1)}
+    job_id: str = JobId
+    task: str = Field(max_length=100)
+    policy: PolicySpec
+    obs_clip: float = Field(ge=0, description="0: observations are not clipped")
+    seed: int = Field(ge=0, lt=2**31)
+    params: np.ndarray
+    obs_mean: np.ndarray
+    obs_std: np.ndarray
+
+    @model_validator(mode="after")
+    def _consistent(self) -> MotionJob:
+        if self.obs_mean.shape != self.obs_std.shape:
+            raise ValueError(f"obs_mean {self.obs_mean.shape} and obs_std {self.obs_std.shape} differ in shape")
+        if not (np.isfinite(self.params).all() and np.isfinite(self.obs_mean).all()):
+            raise ValueError("params and obs_mean must be finite")
+        if not (np.isfinite(self.obs_std).all() and (self.obs_std > 0).all()):
+            raise ValueError("obs_std must be finite and positive")
+        return self
+
+
+class Motion(Message):
+    """A recorded episode: body positions and orientations (MuJoCo's xpos, xquat as w x y z) per
+    frame, the reset state first."""
+
+    KIND: ClassVar[str] = "motion"
+    ARRAYS: ClassVar[dict[str, tuple[str, int]]] = {"xpos": ("<f8", 3), "xquat": ("<f8", 3)}
+    job_id: str = JobId
+    worker: str = Field(max_length=200)
+    seconds: float = Field(ge=0)
+    episode_return: float
+    frame_dt: float = Field(gt=0)
+    xpos: np.ndarray
+    xquat: np.ndarray
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Motion:
+        frames, bodies, three = self.xpos.shape
+        if frames < 1 or three != 3 or self.xquat.shape != (frames, bodies, 4):
+            raise ValueError(f"xpos {self.xpos.shape} and xquat {self.xquat.shape} must be (frames, bodies, 3 and 4)")
+        if not (np.isfinite(self.xpos).all() and np.isfinite(self.xquat).all() and math.isfinite(self.episode_return)):
+            raise ValueError("poses and the return must be finite")
+        return self
+
+
 class JobError(Message):
     """A job the worker could not run (bad job, or a failure inside the rollout)."""
 
@@ -256,7 +306,7 @@ class JobError(Message):
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.KIND: m for m in (RolloutJob, RolloutResult, CollectJob, Trajectories, JobError)
+    m.KIND: m for m in (RolloutJob, RolloutResult, CollectJob, Trajectories, MotionJob, Motion, JobError)
 }
 
 

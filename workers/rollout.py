@@ -19,21 +19,36 @@ class Evaluation:
     obs_m2: np.ndarray  # (obs_dim,) sum of squared deviations from obs_mean
 
 
-def run_episode(task: Task, policy: NumpyPolicy, seed: int, obs_buffer: np.ndarray) -> tuple[float, int]:
+def run_episode(
+    task: Task, policy: NumpyPolicy, seed: int, obs_buffer: np.ndarray, poses: tuple[np.ndarray, np.ndarray] = ()
+) -> tuple[float, int]:
     """One episode from `reset(seed=seed)` to termination or the time limit.
 
-    Observations the policy saw are written to `obs_buffer` rows [0, length).
+    Observations the policy saw are written to `obs_buffer` rows [0, length); with `poses`
+    (xpos and xquat buffers), every body's world pose to rows [0, length], after the reset first.
     """
     env = task.env
     obs, _ = env.reset(seed=int(seed))
     total, max_steps = 0.0, task.info.max_episode_steps
+    if poses:
+        poses[0][0], poses[1][0] = env.data.xpos, env.data.xquat
     for t in range(max_steps):
         obs_buffer[t] = obs
         obs, reward, terminated, _, _ = env.step(policy(obs))
         total += reward
+        if poses:
+            poses[0][t + 1], poses[1][t + 1] = env.data.xpos, env.data.xquat
         if terminated:
             return total, t + 1
     return total, max_steps
+
+
+def record_episode(task: Task, policy: NumpyPolicy, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """(return, xpos, xquat) of one episode, poses per frame from the reset on."""
+    frames, bodies = task.info.max_episode_steps + 1, task.env.model.nbody
+    xpos, xquat = np.empty((frames, bodies, 3)), np.empty((frames, bodies, 4))
+    total, length = run_episode(task, policy, seed, np.empty((frames, task.info.obs_dim)), (xpos, xquat))
+    return total, xpos[: length + 1], xquat[: length + 1]
 
 
 def evaluate(task: Task, policy: NumpyPolicy, seeds: np.ndarray) -> Evaluation:

@@ -1,9 +1,10 @@
 """A worker process: one Zenoh session, one queryable, one job at a time.
 
 The worker declares its job queryable before its liveliness token, so the coordinator never sees
-a member it cannot reach. Each query carries one encoded job; the reply is a RolloutResult, or a
-JobError (sent with `reply_err`) that says why the job could not run. Nothing received is executed
-or unpickled: `protocol.decode` validates every message first.
+a member it cannot reach. Each query carries one encoded job; the reply is its result
+(RolloutResult, Trajectories or Motion), or a JobError (sent with `reply_err`) that says why the job
+could not run. Nothing received is executed or unpickled: `protocol.decode` validates every
+message first.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import zenoh
 from workers import protocol, session
 from workers.collect import SlotState, run_slot, state_size
 from workers.policies import NumpyPolicy, num_params, unflatten
-from workers.rollout import evaluate
+from workers.rollout import evaluate, record_episode
 from workers.tasks import Task
 
 
@@ -43,9 +44,14 @@ class JobRunner:
         """(ok, encoded reply) for one request payload; never raises."""
         job_id = "?"
         try:
-            job = protocol.decode(payload, protocol.RolloutJob, protocol.CollectJob)
+            job = protocol.decode(payload, protocol.RolloutJob, protocol.CollectJob, protocol.MotionJob)
             job_id = job.job_id
-            result = self.evaluate(job) if isinstance(job, protocol.RolloutJob) else self.collect(job)
+            run = {
+                protocol.RolloutJob: self.evaluate,
+                protocol.CollectJob: self.collect,
+                protocol.MotionJob: self.motion,
+            }
+            result = run[type(job)](job)
             return True, protocol.encode(result)
         except protocol.ProtocolError as exc:
             reason = f"rejected message: {exc}"
@@ -53,7 +59,7 @@ class JobRunner:
             reason = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
         return False, protocol.encode(protocol.JobError(job_id=job_id, reason=reason[-4000:]))
 
-    def _task(self, job: protocol.RolloutJob | protocol.CollectJob, n_params: int) -> Task:
+    def _task(self, job: protocol.RolloutJob | protocol.CollectJob | protocol.MotionJob, n_params: int) -> Task:
         """The job's task, after checking the job's arrays fit it."""
         if job.task not in self._tasks:
             self._tasks[job.task] = Task(job.task)
@@ -86,6 +92,24 @@ class JobRunner:
             obs_count=np.array([r.obs_count for r in rows], dtype=np.int64),
             obs_mean=np.stack([r.obs_mean for r in rows]),
             obs_m2=np.stack([r.obs_m2 for r in rows]),
+        )
+
+    def motion(self, job: protocol.MotionJob) -> protocol.Motion:
+        started = time.perf_counter()
+        task = self._task(job, job.params.shape[0])
+        info = task.info
+        arrays = unflatten(job.policy, info.obs_dim, info.act_dim, job.params)
+        clip = job.obs_clip or None
+        policy = NumpyPolicy(arrays, job.obs_mean, job.obs_std, info.act_low, info.act_high, obs_clip=clip)
+        episode_return, xpos, xquat = record_episode(task, policy, job.seed)
+        return protocol.Motion(
+            job_id=job.job_id,
+            worker=self.worker_id,
+            seconds=time.perf_counter() - started,
+            episode_return=episode_return,
+            frame_dt=float(task.env.dt),
+            xpos=xpos,
+            xquat=xquat,
         )
 
     def collect(self, job: protocol.CollectJob) -> protocol.Trajectories:

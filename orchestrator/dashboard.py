@@ -1,0 +1,307 @@
+"""The dashboard: every run records to Rerun files under RUN_DIR/dashboard/, and can be watched
+live in Rerun's native or web viewer.
+
+Two recordings, because a time-series view plots against the one active timeline and would hide
+curves or motion if they shared a recording (rerun#6828):
+
+`curves`, on the sequence timelines `iteration` and `env_steps`:
+    trials/returns/<id>      best and mean return per iteration
+    trials/internals/<id>    the algorithm's own numbers (CMA-ES: sigma; PPO: losses, KL, ...)
+    configs/best/c<i>        per configuration: mean, min and max over its seeds of best_return
+    configs/mean/c<i>        the same of mean_return
+One entity per trial carries several series, because the viewer slows down with hundreds of
+scalar entities.
+
+`motion`, on the timeline `motion` (seconds): every `dashboard.motion_every` iterations, and when
+a trial finishes, a worker rolls out the trial's best policy (seeded by trial seed and iteration,
+acting on the policy's mean) and records every body's pose per frame. The motion of iteration I
+plays from I x segment seconds on (segment: the longest episode, rounded up, plus a second), for
+every trial at once, so trials compare side by side;
+motion/log says which iteration and return each stretch shows. The model's geoms are logged once
+per trial under motion/<id>/<body>/.
+
+A resumed run continues both recordings: the same recording ids (dashboard/recordings.json), in
+new part files (curves-<part>.rrd, motion-<part>.rrd) that a viewer merges into one history. A
+killed coordinator's part ends at its last flush, so a resume logs the checkpointed rows again;
+those, and the iterations a resume computes again, appear twice with equal values.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import sys
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from algorithms.base import Policy
+from orchestrator import scene
+from orchestrator.registry import ALGORITHMS
+from orchestrator.rundir import write_atomic
+from orchestrator.scheduler import Completion
+from orchestrator.trials import SideJob, Trial
+from workers import protocol
+from workers.tasks import Task, task_info
+
+# One application per recording: a viewer keeps one blueprint per application, and the curves'
+# layout would hide the motion.
+APP_IDS = {"curves": "choreograph_curves", "motion": "choreograph_motion"}
+RECORDINGS = tuple(APP_IDS)
+# Bounds on what live viewing may hold; the files on disk are complete whatever these are.
+VIEWER_MEMORY = "2GiB"
+SERVER_MEMORY = "1GiB"
+# Rows gathered into one chunk for up to a second: one chunk per logged row would make the files
+# several times larger and the viewer slower, and a second is soon enough to watch a run.
+_BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=1 << 20, flush_num_rows=10_000)
+TRIAL_SPACING_M = 3.0  # trials' characters side by side along y
+_PALETTE = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75]]
+
+
+@dataclass(frozen=True)
+class Live:
+    """Where the recordings also go while the run lasts (all unset: files only)."""
+
+    viewer: bool = False  # spawn the native viewer
+    serve_web: int | None = None  # serve the web viewer on this port, its data on the next one
+    connect: str | None = None  # stream to a running viewer at this URL
+
+    def sinks(self, recordings: int) -> list[list]:
+        """Start what live viewing needs; returns each recording's sinks besides its file."""
+        if self.viewer:
+            rr.spawn(connect=False, memory_limit=VIEWER_MEMORY)
+            return [[rr.GrpcSink()] for _ in range(recordings)]
+        if self.serve_web is not None:
+            server = rr.GrpcServerSink(port=self.serve_web + 1, server_memory_limit=SERVER_MEMORY)
+            rr.serve_web_viewer(web_port=self.serve_web, open_browser=False, connect_to=server.uri)
+            print(f"choreograph: dashboard at http://localhost:{self.serve_web} (data {server.uri})", file=sys.stderr)
+            return [[server]] + [[rr.GrpcSink(server.uri)] for _ in range(recordings - 1)]
+        if self.connect is not None:
+            return [[rr.GrpcSink(self.connect)] for _ in range(recordings)]
+        return [[] for _ in range(recordings)]
+
+
+def recording_ids(folder: Path) -> dict[str, str]:
+    """The run's recording ids: made on its first run, the same on every resume."""
+    path = folder / "recordings.json"
+    if path.exists():
+        try:
+            ids = json.loads(path.read_text())
+        except ValueError:
+            ids = None
+        if isinstance(ids, dict) and all(isinstance(ids.get(name), str) for name in RECORDINGS):
+            return ids
+        print(f"choreograph: {path} is damaged; the dashboard starts new recordings", file=sys.stderr)
+    folder.mkdir(exist_ok=True)
+    ids = {name: str(uuid.uuid4()) for name in RECORDINGS}
+    write_atomic(path, json.dumps(ids).encode())
+    return ids
+
+
+def motion_segment_s(tasks) -> float:
+    """Seconds of the motion timeline per iteration: the longest episode of these tasks, plus a
+    second, rounded up."""
+    longest = 0.0
+    for task_id in tasks:
+        env = Task(task_id).env
+        longest = max(longest, env.dt * task_info(task_id).max_episode_steps)
+        env.close()
+    return float(math.ceil(longest + 1.0))
+
+
+class Dashboard:
+    def __init__(self, folder: Path, trials: list[Trial], motion_every: int, live: Live = Live()):
+        self.folder, self.motion_every = folder, motion_every
+        ids = recording_ids(folder)
+        part = len(list(folder.glob("curves-*.rrd")))
+        live_sinks = live.sinks(len(RECORDINGS))
+        self.curves, self.motion = (self._stream(n, ids[n], part, sinks) for n, sinks in zip(RECORDINGS, live_sinks))
+        self._configs: dict[str, list[Trial]] = {}
+        for trial in trials:
+            self._configs.setdefault(_config_of(trial), []).append(trial)
+        # Per configuration: iteration -> {trial id: (best, mean)}, until every seed has it.
+        self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {c: {} for c in self._configs}
+        self._models = {task: Task(task).env for task in {t.spec.config.task for t in trials}}
+        self.segment_s = motion_segment_s(self._models)
+        self._motions: dict[str, tuple[Trial, int]] = {}  # motion job id -> (trial, iteration)
+        self.curves.send_blueprint(_curves_blueprint())
+        first = trials[0]
+        track = scene.body_paths(self._models[first.spec.config.task].model, f"motion/{first.spec.id}")[1]
+        self.motion.send_blueprint(motion_blueprint(track, len(trials)))
+        for index, trial in enumerate(trials):
+            self._style(trial)
+            root = f"motion/{trial.spec.id}"
+            self.motion.log(root, rr.Transform3D(translation=[0.0, TRIAL_SPACING_M * index, 0.0]), static=True)
+            scene.log_geometry(self.motion, root, self._models[trial.spec.config.task].model)
+
+    def _stream(self, name: str, recording_id: str, part: int, sinks: list) -> rr.RecordingStream:
+        stream = rr.RecordingStream(
+            APP_IDS[name], recording_id=recording_id, send_properties=part == 0, batcher_config=_BATCHING
+        )
+        stream.set_sinks(rr.FileSink(self.folder / f"{name}-{part}.rrd"), *sinks)
+        return stream
+
+    def _style(self, trial: Trial) -> None:
+        trial_id = trial.spec.id
+        self.curves.log(
+            f"trials/returns/{trial_id}", rr.SeriesLines(names=[f"{trial_id} best", f"{trial_id} mean"]), static=True
+        )
+        names = [f"{trial_id} {key}" for key in ALGORITHMS[trial.spec.config.algorithm].internals]
+        self.curves.log(f"trials/internals/{trial_id}", rr.SeriesLines(names=names), static=True)
+        config = _config_of(trial)
+        if self._configs[config][0] is trial:
+            label = trial.spec.label or config
+            color = _PALETTE[list(self._configs).index(config) % len(_PALETTE)]
+            for what in ("best", "mean"):
+                lines = rr.SeriesLines(
+                    names=[f"{label}", f"{label} min", f"{label} max"],
+                    colors=[color, [*color, 80], [*color, 80]],
+                    widths=[2.5, 1.0, 1.0],
+                )
+                self.curves.log(f"configs/{what}/{config}", lines, static=True)
+
+    # -- the trial loop's observer ------------------------------------------------------------
+
+    def iteration(self, trial: Trial, row: dict[str, Any]) -> list[SideJob]:
+        """Log a trial's metrics row; ask for its motion when one is due."""
+        self._log_row(trial, row)
+        self._flush_configs()
+        due = self.motion_every and (row["iteration"] % self.motion_every == 0 or not trial.active)
+        best = trial.algorithm.policies().get("best")  # PPO has none until an episode ends
+        return [self._motion_job(trial, row["iteration"], best)] if due and best is not None else []
+
+    def replay(self, trial: Trial, rows: list[dict[str, Any]]) -> None:
+        """On resume, log a trial's rows up to its checkpoint again: a killed coordinator's part file
+        ends at its last flush, and may lack some of them."""
+        for row in rows:
+            self._log_row(trial, row)
+        self._flush_configs()
+
+    def _log_row(self, trial: Trial, row: dict[str, Any]) -> None:
+        self.curves.reset_time()
+        self.curves.set_time("iteration", sequence=row["iteration"])
+        self.curves.set_time("env_steps", sequence=row["env_steps"])
+        returns = [_num(row["best_return"]), _num(row["mean_return"])]
+        self.curves.log(f"trials/returns/{trial.spec.id}", rr.Scalars(returns))
+        internals = ALGORITHMS[trial.spec.config.algorithm].internals
+        self.curves.log(f"trials/internals/{trial.spec.id}", rr.Scalars([_num(row.get(key)) for key in internals]))
+        pending = self._pending[_config_of(trial)]
+        pending.setdefault(row["iteration"], {})[trial.spec.id] = (_num(row["best_return"]), _num(row["mean_return"]))
+
+    def side_done(self, completion: Completion) -> None:
+        trial, iteration = self._motions.pop(completion.job_id)
+        if completion.error is not None:
+            print(
+                f"choreograph: motion of {trial.spec.id} at iteration {iteration}: {completion.error}", file=sys.stderr
+            )
+            return
+        motion: protocol.Motion = completion.result
+        start = iteration * self.segment_s
+        self.motion.set_time("motion", duration=start)
+        self.motion.log(
+            "motion/log", rr.TextLog(f"{trial.spec.id} iteration {iteration}: return {motion.episode_return:.1f}")
+        )
+        times = start + motion.frame_dt * np.arange(len(motion.xpos))
+        model = self._models[trial.spec.config.task].model
+        scene.log_motion(self.motion, f"motion/{trial.spec.id}", model, times, motion.xpos, motion.xquat)
+
+    def _motion_job(self, trial: Trial, iteration: int, policy: Policy) -> SideJob:
+        # Kept so that `choreograph replay --iteration` can roll out what this motion shows.
+        kept = io.BytesIO()
+        np.savez(kept, **trial.policy_arrays(policy))
+        folder = self.folder / "policies" / trial.spec.id
+        folder.mkdir(parents=True, exist_ok=True)
+        write_atomic(folder / f"{iteration:08d}.npz", kept.getvalue())
+        job_id = f"{trial.spec.id}/motion/i{iteration}"
+        self._motions[job_id] = (trial, iteration)
+        seed = int(np.random.SeedSequence([trial.spec.seed, iteration]).generate_state(1)[0] % 2**31)
+        job = protocol.MotionJob(
+            job_id=job_id,
+            task=trial.spec.config.task,
+            policy=trial.spec.config.policy,
+            obs_clip=float(policy.extras.get("obs_clip", 0.0)),
+            seed=seed,
+            params=policy.params,
+            obs_mean=policy.obs_mean,
+            obs_std=policy.obs_std,
+        )
+        return SideJob(job_id, protocol.encode(job), protocol.Motion)
+
+    # -- per configuration ---------------------------------------------------------------------
+
+    def _flush_configs(self) -> None:
+        """Log a configuration's iteration once each of its seeds has it or has stopped. Its seeds'
+        env steps differ, so configurations are on the iteration timeline only."""
+        for config, pending in self._pending.items():
+            members = self._configs[config]
+            for iteration in sorted(pending):
+                values = pending[iteration]
+                if any(t.active and t.spec.id not in values for t in members):
+                    break
+                del pending[iteration]
+                best, mean = np.array(list(values.values())).T
+                self.curves.reset_time()
+                self.curves.set_time("iteration", sequence=iteration)
+                for what, series in (("best", best), ("mean", mean)):
+                    self.curves.log(f"configs/{what}/{config}", rr.Scalars(_band(series)))
+
+    def close(self) -> None:
+        self._flush_configs()
+        for stream in (self.curves, self.motion):
+            stream.flush(timeout_sec=10.0)
+            stream.disconnect()
+        for env in self._models.values():
+            env.close()
+
+
+def _config_of(trial: Trial) -> str:
+    return trial.spec.id.split("-", 1)[0]
+
+
+def _band(values: np.ndarray) -> list[float]:
+    """Mean, min and max over the seeds that have a value (PPO's mean return is null for a batch in
+    which no episode ended)."""
+    values = values[~np.isnan(values)]
+    return [float(values.mean()), float(values.min()), float(values.max())] if len(values) else [float("nan")] * 3
+
+
+def _num(value: float | None) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def _curves_blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Grid(
+            rrb.TimeSeriesView(name="best return per configuration (mean, min, max over seeds)", origin="configs/best"),
+            rrb.TimeSeriesView(name="mean return per configuration (mean, min, max over seeds)", origin="configs/mean"),
+            rrb.TimeSeriesView(name="best and mean return per trial", origin="trials/returns"),
+            rrb.TimeSeriesView(name="algorithm internals per trial", origin="trials/internals"),
+            grid_columns=2,
+        ),
+        rrb.TimePanel(timeline="iteration"),
+        collapse_panels=True,
+    )
+
+
+def motion_blueprint(track: str, trials: int = 1) -> rrb.Blueprint:
+    """The 3D view follows `track` (the first trial's root body), far enough back to show `trials`
+    characters side by side."""
+    back = 2.0 + TRIAL_SPACING_M * trials / 2
+    eye = rrb.EyeControls3D(
+        position=[-back, -back, back / 2], look_target=[0.0, 0.0, 0.0], eye_up=[0.0, 0.0, 1.0], tracking_entity=track
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="motion of each trial's best policy", origin="motion", eye_controls=eye),
+            rrb.TextLogView(name="which iteration", origin="motion/log"),
+            column_shares=[4, 1],
+        ),
+        rrb.TimePanel(timeline="motion"),
+        collapse_panels=True,
+    )

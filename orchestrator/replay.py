@@ -1,0 +1,98 @@
+"""`choreograph replay`: roll out a saved policy of a run and show its motion in Rerun.
+
+The policy is a trial's best_policy.npz, or with `--iteration I` the best policy as of iteration I
+(kept by the dashboard for each motion it recorded). The rollout runs here, with the workers' own
+code, on the policy's mean action from `reset(seed)`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import yaml
+from pydantic import ValidationError
+
+from orchestrator import scene
+from orchestrator.errors import UserError
+from orchestrator.sweep import TrialConfig
+from workers import protocol
+from workers.policies import layout
+from workers.tasks import Task, task_info
+from workers.worker import JobRunner
+
+
+def policy_file(run_dir: Path, trial_id: str, iteration: int | None) -> Path:
+    folder = run_dir / "trials" / trial_id
+    if not folder.is_dir():
+        known = sorted(p.name for p in (run_dir / "trials").iterdir()) if (run_dir / "trials").is_dir() else []
+        raise UserError(f"{run_dir}: no trial {trial_id!r}; trials: {', '.join(known) or 'none'}")
+    if iteration is None:
+        return folder / "best_policy.npz"
+    kept = run_dir / "dashboard" / "policies" / trial_id
+    path = kept / f"{iteration:08d}.npz"
+    if not path.exists():
+        have = sorted(int(p.stem) for p in kept.glob("*.npz")) if kept.is_dir() else []
+        raise UserError(f"{path}: no policy kept for iteration {iteration}; kept: {have or 'none'}")
+    return path
+
+
+def motion_job(
+    run_dir: Path, trial_id: str, iteration: int | None, seed: int
+) -> tuple[TrialConfig, protocol.MotionJob]:
+    config_path = run_dir / "trials" / trial_id / "config.yaml"
+    path = policy_file(run_dir, trial_id, iteration)
+    try:
+        raw = yaml.safe_load(config_path.read_text())
+        config = TrialConfig.model_validate({k: v for k, v in raw.items() if k != "seed"})
+    except (OSError, yaml.YAMLError, ValidationError, AttributeError) as exc:
+        raise UserError(f"{config_path}: not a trial config: {exc}") from None
+    info = task_info(config.task)
+    try:
+        with np.load(path, allow_pickle=False) as arrays:
+            params = [
+                np.asarray(arrays[name], dtype=np.float64)
+                for name, _ in layout(config.policy, info.obs_dim, info.act_dim)
+            ]
+            shapes = [shape for _, shape in layout(config.policy, info.obs_dim, info.act_dim)]
+            if [p.shape for p in params] != shapes:
+                raise ValueError(f"arrays of shapes {[p.shape for p in params]}, expected {shapes}")
+            obs_mean, obs_std = arrays["obs_mean"], arrays["obs_std"]
+            obs_clip = float(arrays["obs_clip"]) if "obs_clip" in arrays else 0.0
+    except (OSError, KeyError, ValueError) as exc:
+        raise UserError(f"{path}: not a policy of this trial: {exc}") from None
+    try:
+        job = protocol.MotionJob(
+            job_id=f"{trial_id}/replay",
+            task=config.task,
+            policy=config.policy,
+            obs_clip=obs_clip,
+            seed=seed,
+            params=np.concatenate([p.ravel() for p in params]),
+            obs_mean=np.asarray(obs_mean, dtype=np.float64),
+            obs_std=np.asarray(obs_std, dtype=np.float64),
+        )
+    except ValidationError as exc:
+        raise UserError(f"{path}: {exc.errors()[0]['msg']}") from None
+    return config, job
+
+
+def root_body(config: TrialConfig, trial_id: str) -> str:
+    """The entity of the character's root body, for the camera to follow."""
+    task = Task(config.task)
+    path = scene.body_paths(task.env.model, f"motion/{trial_id}")[1]
+    task.env.close()
+    return path
+
+
+def record(config: TrialConfig, job: protocol.MotionJob, rec: rr.RecordingStream) -> protocol.Motion:
+    """Roll the policy out and log its scene and motion to `rec`."""
+    motion = JobRunner("replay").motion(job)
+    task = Task(config.task)
+    root = f"motion/{job.job_id.split('/')[0]}"
+    scene.log_geometry(rec, root, task.env.model)
+    times = motion.frame_dt * np.arange(len(motion.xpos))
+    scene.log_motion(rec, root, task.env.model, times, motion.xpos, motion.xquat)
+    task.env.close()
+    return motion
