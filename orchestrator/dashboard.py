@@ -31,7 +31,9 @@ from __future__ import annotations
 import io
 import json
 import math
+import socket
 import sys
+import urllib.parse
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,8 +81,11 @@ class Live:
             return [[rr.GrpcSink()] for _ in range(recordings)]
         if self.serve_web is not None:
             server = rr.GrpcServerSink(port=self.serve_web + 1, server_memory_limit=SERVER_MEMORY)
-            rr.serve_web_viewer(web_port=self.serve_web, open_browser=False, connect_to=server.uri)
-            print(f"choreograph: dashboard at http://localhost:{self.serve_web} (data {server.uri})", file=sys.stderr)
+            # A browser on another machine reaches both servers by this host's name.
+            data = f"rerun+http://{socket.gethostname()}:{self.serve_web + 1}/proxy"
+            rr.serve_web_viewer(web_port=self.serve_web, open_browser=False, connect_to=data)
+            page = f"http://{socket.gethostname()}:{self.serve_web}/?url={urllib.parse.quote(data, safe='')}"
+            print(f"choreograph: dashboard at {page}", file=sys.stderr)
             return [[server]] + [[rr.GrpcSink(server.uri)] for _ in range(recordings - 1)]
         if self.connect is not None:
             return [[rr.GrpcSink(self.connect)] for _ in range(recordings)]
