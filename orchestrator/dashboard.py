@@ -31,7 +31,9 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import socket
+import subprocess
 import sys
 import urllib.parse
 import uuid
@@ -59,8 +61,8 @@ RECORDINGS = tuple(APP_IDS)
 # Bounds on what live viewing may hold; the files on disk are complete whatever these are.
 VIEWER_MEMORY = "2GiB"
 SERVER_MEMORY = "1GiB"
-# Rows gathered into one chunk for up to a second: one chunk per logged row would make the files
-# several times larger and the viewer slower, and a second is soon enough to watch a run.
+# Rows go out each second, soon enough to watch. A trial logs about one row per entity in that
+# time, so the file gets about a chunk per row (1.5 kB); close() compacts each part.
 _BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=1 << 20, flush_num_rows=10_000)
 TRIAL_SPACING_M = 3.0  # trials' characters side by side along y
 _PALETTE = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75]]
@@ -124,9 +126,9 @@ class Dashboard:
     def __init__(self, folder: Path, trials: list[Trial], motion_every: int, live: Live = Live()):
         self.folder, self.motion_every = folder, motion_every
         ids = recording_ids(folder)
-        part = len(list(folder.glob("curves-*.rrd")))
+        self.part = len(list(folder.glob("curves-*.rrd")))
         live_sinks = live.sinks(len(RECORDINGS))
-        self.curves, self.motion = (self._stream(n, ids[n], part, sinks) for n, sinks in zip(RECORDINGS, live_sinks))
+        self.curves, self.motion = (self._stream(n, ids[n], sinks) for n, sinks in zip(RECORDINGS, live_sinks))
         self._configs: dict[str, list[Trial]] = {}
         for trial in trials:
             self._configs.setdefault(_config_of(trial), []).append(trial)
@@ -145,11 +147,11 @@ class Dashboard:
             self.motion.log(root, rr.Transform3D(translation=[0.0, TRIAL_SPACING_M * index, 0.0]), static=True)
             scene.log_geometry(self.motion, root, self._models[trial.spec.config.task].model)
 
-    def _stream(self, name: str, recording_id: str, part: int, sinks: list) -> rr.RecordingStream:
+    def _stream(self, name: str, recording_id: str, sinks: list) -> rr.RecordingStream:
         stream = rr.RecordingStream(
-            APP_IDS[name], recording_id=recording_id, send_properties=part == 0, batcher_config=_BATCHING
+            APP_IDS[name], recording_id=recording_id, send_properties=self.part == 0, batcher_config=_BATCHING
         )
-        stream.set_sinks(rr.FileSink(self.folder / f"{name}-{part}.rrd"), *sinks)
+        stream.set_sinks(rr.FileSink(self.folder / f"{name}-{self.part}.rrd"), *sinks)
         return stream
 
     def _style(self, trial: Trial) -> None:
@@ -261,8 +263,27 @@ class Dashboard:
         for stream in (self.curves, self.motion):
             stream.flush(timeout_sec=10.0)
             stream.disconnect()
+        for name in RECORDINGS:
+            _compact(self.folder / f"{name}-{self.part}.rrd")
         for env in self._models.values():
             env.close()
+
+
+def _compact(path: Path) -> None:
+    """Merge a part's small chunks (`rerun rrd optimize`: the demo's curves shrink about 4x); the
+    part stays as it is if that fails."""
+    rerun = Path(sys.executable).with_name("rerun")  # rerun-sdk installs it beside python
+    compacted = path.with_name(f".{path.name}.tmp")
+    try:
+        done = subprocess.run([rerun, "rrd", "optimize", path, "-o", compacted], capture_output=True, timeout=600)
+        problem = None if done.returncode == 0 and compacted.exists() else done.stderr.decode()[-300:]
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        problem = str(exc)
+    if problem is None:
+        os.replace(compacted, path)
+    else:
+        compacted.unlink(missing_ok=True)
+        print(f"choreograph: left {path} uncompacted: {problem}", file=sys.stderr)
 
 
 def _config_of(trial: Trial) -> str:
