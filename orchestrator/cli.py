@@ -79,9 +79,15 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser.parse_args(argv)
     try:
-        commands = {"run": _run, "resume": _resume, "worker": _worker, "status": _status}
-        commands |= {"dashboard": _dashboard, "replay": _replay}
-        return commands[args.command](args)
+        command = {
+            "run": _run,
+            "resume": _resume,
+            "worker": _worker,
+            "status": _status,
+            "dashboard": _dashboard,
+            "replay": _replay,
+        }[args.command]
+        return command(args)
     except UserError as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
         return exc.exit_code
@@ -160,6 +166,7 @@ def _run(args: argparse.Namespace) -> int:
 
     plan = sweep.load(args.sweep, args.override)
     listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
+    _live(args).check()
     trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
     zsession = _open_session(listen)
     try:
@@ -179,6 +186,7 @@ def _resume(args: argparse.Namespace) -> int:
 
     add_seeds = resume.parse_seeds(args.add_seeds) if args.add_seeds else []
     listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
+    _live(args).check()
     rundir = RunDir.open(args.run_dir)
     try:
         ran, plan = resume.load(rundir, args.override, add_seeds)
@@ -192,6 +200,12 @@ def _resume(args: argparse.Namespace) -> int:
     todo = sum(trial.active for trial in trials)
     what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
     return _drive(what, trials, plan, rundir, zsession, listen, args, stop, restored)
+
+
+def _live(args: argparse.Namespace):
+    from orchestrator.dashboard import Live
+
+    return Live(viewer=args.viewer, serve_web=args.serve_web, connect=args.connect_viewer)
 
 
 def _warn(text: str) -> None:
@@ -212,7 +226,7 @@ def _open_session(listen: str):
 def _drive(what, trials, plan, rundir, zsession, listen: str, args, stop: _Stop, restored: dict) -> int:
     """Serve the trials with local workers (and any that connect) until they end or a stop."""
     from orchestrator import local_workers
-    from orchestrator.dashboard import Dashboard, Live
+    from orchestrator.dashboard import Dashboard
     from orchestrator.progress import Progress, summary_table
     from orchestrator.scheduler import Scheduler
     from orchestrator.trials import run_trials
@@ -225,11 +239,10 @@ def _drive(what, trials, plan, rundir, zsession, listen: str, args, stop: _Stop,
     scheduler = Scheduler(zsession)
     # Worker output goes to a file: several processes writing to one terminal garble the live table.
     worker_log = open(rundir.path / "workers.log", "ab")
-    procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
-    live = Live(viewer=args.viewer, serve_web=args.serve_web, connect=args.connect_viewer)
-    dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, live)
+    dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, _live(args))
     for trial in trials:
         dashboard.replay(trial, restored.get(trial.spec.id, []))
+    procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
 
     def stopping() -> str | None:
         if stop.signal is not None:

@@ -47,6 +47,7 @@ import rerun.blueprint as rrb
 
 from algorithms.base import Policy
 from orchestrator import scene
+from orchestrator.errors import UserError
 from orchestrator.registry import ALGORITHMS
 from orchestrator.rundir import write_atomic
 from orchestrator.scheduler import Completion
@@ -75,6 +76,16 @@ class Live:
     viewer: bool = False  # spawn the native viewer
     serve_web: int | None = None  # serve the web viewer on this port, its data on the next one
     connect: str | None = None  # stream to a running viewer at this URL
+
+    def check(self) -> None:
+        """Fail now, before a run starts, if the web viewer's ports are taken: rerun only logs that
+        and goes on without them."""
+        for port in () if self.serve_web is None else (self.serve_web, self.serve_web + 1):
+            with socket.socket() as probe:
+                try:
+                    probe.bind(("0.0.0.0", port))
+                except OSError as exc:
+                    raise UserError(f"--serve-web {self.serve_web}: port {port} is not free ({exc.strerror})") from None
 
     def sinks(self, recordings: int) -> list[list]:
         """Start what live viewing needs; returns each recording's sinks besides its file."""
@@ -261,7 +272,10 @@ class Dashboard:
     def close(self) -> None:
         self._flush_configs()
         for stream in (self.curves, self.motion):
-            stream.flush(timeout_sec=10.0)
+            try:
+                stream.flush(timeout_sec=10.0)
+            except RuntimeError as exc:  # a live sink that went away; the file sink is flushed first
+                print(f"choreograph: live dashboard: {exc}", file=sys.stderr)
             stream.disconnect()
         for name in RECORDINGS:
             _compact(self.folder / f"{name}-{self.part}.rrd")

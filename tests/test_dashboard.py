@@ -3,6 +3,7 @@ history across a resume."""
 
 from __future__ import annotations
 
+import socket
 from collections import Counter
 from pathlib import Path
 
@@ -192,3 +193,13 @@ def test_replay_rolls_out_a_saved_policy_and_records_its_motion(tmp_path):
     assert missing.returncode == 2 and "kept: [3, 6]" in missing.stdout, missing.stdout
     assert run_cli("replay", str(run_dir), "--trial", "c7-s0", "--save", str(out)).returncode == 2
     assert run_cli("dashboard", str(tmp_path)).returncode == 2  # no recordings there
+
+
+def test_a_taken_web_viewer_port_is_refused_before_the_run_starts(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("0.0.0.0", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = run_cli("run", str(write(tmp_path)), "--serve-web", str(port), "--run-dir", str(tmp_path / "run"))
+    assert result.returncode == 2 and f"port {port} is not free" in result.stdout, result.stdout + result.stderr
+    assert not (tmp_path / "run").exists()
