@@ -33,6 +33,16 @@ class ProtocolError(ValueError):
     """A message that is not a well-formed, valid choreograph message."""
 
 
+def _check_policy(params: np.ndarray, obs_mean: np.ndarray, obs_std: np.ndarray) -> None:
+    """What a job's policy must be for a worker to run it."""
+    if obs_mean.shape != obs_std.shape:
+        raise ValueError(f"obs_mean {obs_mean.shape} and obs_std {obs_std.shape} differ in shape")
+    if not (np.isfinite(params).all() and np.isfinite(obs_mean).all()):
+        raise ValueError("params and obs_mean must be finite")
+    if not (np.isfinite(obs_std).all() and (obs_std > 0).all()):
+        raise ValueError("obs_std must be finite and positive")
+
+
 class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, arbitrary_types_allowed=True)
     KIND: ClassVar[str]
@@ -65,12 +75,7 @@ class RolloutJob(Message):
             )
         if self.seeds.shape[1] == 0 or (self.seeds < 0).any():
             raise ValueError("each candidate needs at least one non-negative episode seed")
-        if self.obs_mean.shape != self.obs_std.shape:
-            raise ValueError(f"obs_mean {self.obs_mean.shape} and obs_std {self.obs_std.shape} differ in shape")
-        if not (np.isfinite(self.params).all() and np.isfinite(self.obs_mean).all()):
-            raise ValueError("params and obs_mean must be finite")
-        if not (np.isfinite(self.obs_std).all() and (self.obs_std > 0).all()):
-            raise ValueError("obs_std must be finite and positive")
+        _check_policy(self.params, self.obs_mean, self.obs_std)
         return self
 
 
@@ -264,12 +269,7 @@ class MotionJob(Message):
 
     @model_validator(mode="after")
     def _consistent(self) -> MotionJob:
-        if self.obs_mean.shape != self.obs_std.shape:
-            raise ValueError(f"obs_mean {self.obs_mean.shape} and obs_std {self.obs_std.shape} differ in shape")
-        if not (np.isfinite(self.params).all() and np.isfinite(self.obs_mean).all()):
-            raise ValueError("params and obs_mean must be finite")
-        if not (np.isfinite(self.obs_std).all() and (self.obs_std > 0).all()):
-            raise ValueError("obs_std must be finite and positive")
+        _check_policy(self.params, self.obs_mean, self.obs_std)
         return self
 
 
