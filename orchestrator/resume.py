@@ -16,7 +16,7 @@ from orchestrator import sweep
 from orchestrator.errors import UserError
 from orchestrator.registry import ALGORITHMS
 from orchestrator.rundir import SWEEP, RunDir
-from orchestrator.trials import Trial, budget_used, resume_trial, trial_shape
+from orchestrator.trials import Trial, budget_used, restore_trial, settle_trial, trial_shape
 
 CHANGEABLE = ("budget", "checkpoint", "dashboard")
 
@@ -42,7 +42,7 @@ def load(rundir: RunDir, overrides: list[str], add_seeds: list[int]) -> tuple[sw
     ran = sweep.load(path)
     seeds = ran.resolved["seeds"]
     if again := sorted(set(add_seeds) & set(seeds)) or sorted({s for s in add_seeds if add_seeds.count(s) > 1}):
-        raise UserError(f"--add-seeds: seed {again[0]} is already in the run (seeds: {seeds})")
+        raise UserError(f"--add-seeds: seed {again[0]} is already in the run or given twice (seeds: {seeds})")
     more = [f"seeds={yaml.safe_dump(seeds + add_seeds, default_flow_style=True).strip()}"] if add_seeds else []
     return ran, sweep.load(path, [*overrides, *more])
 
@@ -51,11 +51,12 @@ def restore(
     trials: list[Trial], ran: sweep.Sweep, rundir: RunDir, warn: Callable[[str], None]
 ) -> dict[str, list[dict[str, Any]]]:
     """Bring every trial back to its newest checkpoint, and return each one's metrics rows up to
-    there; raises UserError when the new budget cannot continue what ran."""
+    there; raises UserError, before anything is written, when the new budget cannot continue what
+    ran."""
     ran_by_id = {spec.id: spec for spec in ran.trials}
     restored = {}
     for trial in trials:
-        rows = restored[trial.spec.id] = resume_trial(trial, rundir, warn)
+        rows = restored[trial.spec.id] = restore_trial(trial, rundir, warn)
         before = ran_by_id.get(trial.spec.id)
         if before is None:
             continue  # an added seed: a new trial
@@ -75,4 +76,6 @@ def restore(
                     f"already run (reached at iteration {row['iteration']}, checkpointed at {rows[-1]['iteration']}); "
                     "a budget can only grow on resume"
                 )
+    for trial in trials:  # every check passed: now the files follow
+        settle_trial(trial, rundir)
     return restored

@@ -139,14 +139,13 @@ class RunDir:
     def append_metrics(self, trial_id: str, row: dict[str, Any]) -> None:
         self._metrics[trial_id].write(json.dumps(row) + "\n")
 
-    def restore_metrics(self, trial_id: str, iterations: int) -> list[dict[str, Any]]:
-        """Cut a trial's metrics back to its first `iterations` rows (those a checkpoint covers;
-        later ones will be computed again) and return them."""
+    def checkpointed_metrics(self, trial_id: str, iterations: int) -> list[dict[str, Any]]:
+        """A trial's first `iterations` metrics rows (those its checkpoint covers), each checked to
+        be the row of its iteration."""
         path = self.trial_dir(trial_id) / "metrics.jsonl"
-        path.parent.mkdir(parents=True, exist_ok=True)  # a trial added on resume has no folder yet
-        lines = path.read_bytes().split(b"\n") if path.exists() else []
+        lines = path.read_bytes().split(b"\n")[:iterations] if path.exists() else []
         rows = []
-        for number, line in enumerate(lines[:iterations], 1):
+        for number, line in enumerate(lines, 1):
             try:
                 row = json.loads(line)
             except ValueError:
@@ -156,8 +155,14 @@ class RunDir:
             rows.append(row)
         if len(rows) < iterations:
             raise UserError(f"{path}: {len(rows)} rows, but the trial's checkpoint is at iteration {iterations}")
-        write_atomic(path, b"".join(line + b"\n" for line in lines[:iterations]))
         return rows
+
+    def cut_metrics(self, trial_id: str, iterations: int) -> None:
+        """Drop the rows after the first `iterations`: a resumed trial computes them again."""
+        path = self.trial_dir(trial_id) / "metrics.jsonl"
+        path.parent.mkdir(parents=True, exist_ok=True)  # a trial added on resume has no folder yet
+        lines = path.read_bytes().split(b"\n")[:iterations] if path.exists() else []
+        write_atomic(path, b"".join(line + b"\n" for line in lines))
 
     def sync_metrics(self, trial_id: str) -> None:
         f = self._metrics[trial_id]

@@ -321,16 +321,16 @@ def run_trials(
     return reason
 
 
-def resume_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> list[dict[str, Any]]:
+def restore_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> list[dict[str, Any]]:
     """Put a trial back where its newest intact checkpoint left it (or at the start when it has
-    none), with its metrics and policy files to match; returns its metrics rows up to there."""
+    none), in memory only; returns its metrics rows up to there. Writes nothing, so a resume
+    refused afterwards leaves the run directory as it was."""
     found = latest_checkpoint(rundir.checkpoint_dir(trial.spec.id), warn)
     if found is None:
-        return rundir.restore_metrics(trial.spec.id, 0)
+        return []
     meta, state = found
     path = rundir.checkpoint_dir(trial.spec.id) / f"{meta['iteration']:08d}.ckpt"
-    expected = trial.checkpoint_meta()
-    for key, value in expected.items():
+    for key, value in trial.checkpoint_meta().items():
         if meta.get(key) != value:
             raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")
     try:
@@ -338,9 +338,15 @@ def resume_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> l
     except (KeyError, IndexError, TypeError, AttributeError, ValueError, RuntimeError) as exc:  # intact, not its state
         raise UserError(f"{path}: does not fit trial {trial.spec.id}: {type(exc).__name__}: {exc}") from None
     trial.checkpoint = trial.iteration
+    return rundir.checkpointed_metrics(trial.spec.id, trial.iteration)
+
+
+def settle_trial(trial: Trial, rundir: RunDir) -> None:
+    """Make a restored trial's files match its state: metrics cut back to its iteration, policy
+    files as of then."""
+    rundir.cut_metrics(trial.spec.id, trial.iteration)
     for name, policy in trial.algorithm.policies().items():
         rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
-    return rundir.restore_metrics(trial.spec.id, trial.iteration)
 
 
 def _save(trial: Trial, state: dict[str, Any] | None, rundir: RunDir, checkpoint: CheckpointSpec) -> None:

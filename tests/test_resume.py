@@ -267,11 +267,14 @@ def test_resume_refuses_what_it_cannot_honour_with_exit_2(tmp_path):
         ("--add-seeds", "x"): "expected non-negative integers",
         ("-o", "checkpoint.keep=1"): "checkpoint.keep",
     }
+    files = [run_dir / "sweep.yaml", *(run_dir / "trials").glob("*/*.*")]
+    before = {path: path.stat().st_mtime_ns for path in files}
     for flags, message in cases.items():
         result = run_cli("resume", str(run_dir), *flags)
         assert result.returncode == 2 and message in " ".join(result.stdout.split()), (flags, result.stdout)
         assert "Traceback" not in result.stdout + result.stderr
     assert run_cli("resume", str(tmp_path)).returncode == 2  # not a run directory
+    assert {path: path.stat().st_mtime_ns for path in files} == before  # a refused resume writes nothing
 
     forged = run_dir / "trials" / "c0-s0" / "checkpoints" / "00000006.ckpt"
     other = tmp_path / "other"
