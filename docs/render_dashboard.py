@@ -10,14 +10,13 @@ Vulkan driver; on a machine without a GPU, Debian's `mesa-vulkan-drivers` (lavap
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import yaml
 from rerun.experimental import ViewerClient
 
-from orchestrator.dashboard import motion_segment_s
+from orchestrator.dashboard import motion_segment_s, rerun_binary
 
 
 def main() -> None:
@@ -28,8 +27,7 @@ def main() -> None:
     folder = args.run_dir / "dashboard"
     tasks = {yaml.safe_load(p.read_text())["task"] for p in (args.run_dir / "trials").glob("*/config.yaml")}
     kept = [int(p.stem) for p in (folder / "policies").glob("*/*.npz")]
-    rerun = Path(sys.executable).with_name("rerun")  # rerun-sdk installs the viewer beside python
-    viewer = ViewerClient.spawn(headless=True, port=9877, hide_welcome_screen=True, executable_path=str(rerun))
+    viewer = ViewerClient.spawn(headless=True, port=9877, hide_welcome_screen=True, executable_path=rerun_binary())
     try:
         viewer.open([str(p) for p in sorted(folder.glob("curves-*.rrd"))])
         time.sleep(2)

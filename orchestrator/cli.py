@@ -336,24 +336,16 @@ def _status(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rerun_binary() -> str:
-    import shutil
-
-    beside = Path(sys.executable).with_name("rerun")  # rerun-sdk installs it next to python
-    found = str(beside) if beside.exists() else shutil.which("rerun")
-    if found is None:
-        raise UserError("the rerun viewer is not installed (pip install rerun-sdk)")
-    return found
-
-
 def _dashboard(args: argparse.Namespace) -> int:
-    from orchestrator.dashboard import VIEWER_MEMORY
+    from orchestrator.dashboard import VIEWER_MEMORY, rerun_binary
 
     files = sorted(str(p) for p in (args.run_dir / "dashboard").glob("*.rrd"))
     if not files:
         raise UserError(f"{args.run_dir / 'dashboard'}: no recordings (*.rrd) to open")
     web = ["--serve-web", "--web-viewer-port", str(args.serve_web)] if args.serve_web else []
-    rerun = _rerun_binary()
+    rerun = rerun_binary()
+    if rerun is None:
+        raise UserError("the rerun viewer is not installed (pip install rerun-sdk)")
     os.execv(rerun, [rerun, "--memory-limit", VIEWER_MEMORY, *web, *files])
 
 
@@ -361,7 +353,7 @@ def _replay(args: argparse.Namespace) -> int:
     import rerun as rr
 
     from orchestrator import replay
-    from orchestrator.dashboard import APP_IDS, Live, motion_blueprint
+    from orchestrator.dashboard import APP_IDS, Live
 
     config, job = replay.motion_job(args.run_dir, args.trial, args.iteration, args.seed)
     rec = rr.RecordingStream(APP_IDS["motion"], recording_id=f"replay-{args.trial}-{args.iteration}-{args.seed}")
@@ -370,7 +362,6 @@ def _replay(args: argparse.Namespace) -> int:
     else:
         [sinks] = Live(viewer=args.serve_web is None, serve_web=args.serve_web).sinks(1)
     rec.set_sinks(*sinks)
-    rec.send_blueprint(motion_blueprint(replay.root_body(config, args.trial)))
     motion = replay.record(config, job, rec)
     rec.flush(timeout_sec=10.0)
     console.print(

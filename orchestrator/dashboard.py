@@ -32,6 +32,7 @@ import io
 import json
 import math
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -125,12 +126,14 @@ def recording_ids(folder: Path) -> dict[str, str]:
 def motion_segment_s(tasks) -> float:
     """Seconds of the motion timeline per iteration: the longest episode of these tasks, plus a
     second, rounded up."""
-    longest = 0.0
-    for task_id in tasks:
-        env = Task(task_id).env
-        longest = max(longest, env.dt * task_info(task_id).max_episode_steps)
-        env.close()
+    longest = max(task_info(task).frame_dt * task_info(task).max_episode_steps for task in tasks)
     return float(math.ceil(longest + 1.0))
+
+
+def rerun_binary() -> str | None:
+    """The `rerun` viewer and CLI: rerun-sdk installs it beside python."""
+    beside = Path(sys.executable).with_name("rerun")
+    return str(beside) if beside.exists() else shutil.which("rerun")
 
 
 class Dashboard:
@@ -190,9 +193,10 @@ class Dashboard:
         """Log a trial's metrics row; ask for its motion when one is due."""
         self._log_row(trial, row)
         self._flush_configs()
-        due = self.motion_every and (row["iteration"] % self.motion_every == 0 or not trial.active)
+        if not self.motion_every or (row["iteration"] % self.motion_every and trial.active):
+            return []
         best = trial.algorithm.policies().get("best")  # PPO has none until an episode ends
-        return [self._motion_job(trial, row["iteration"], best)] if due and best is not None else []
+        return [] if best is None else [self._motion_job(trial, row["iteration"], best)]
 
     def replay(self, trial: Trial, rows: list[dict[str, Any]]) -> None:
         """On resume, log a trial's rows up to its checkpoint again: a killed coordinator's part file
@@ -286,10 +290,10 @@ class Dashboard:
 def _compact(path: Path) -> None:
     """Merge a part's small chunks (`rerun rrd optimize`: the demo's curves shrink about 4x); the
     part stays as it is if that fails."""
-    rerun = Path(sys.executable).with_name("rerun")  # rerun-sdk installs it beside python
     compacted = path.with_name(f".{path.name}.tmp")
     try:
-        done = subprocess.run([rerun, "rrd", "optimize", path, "-o", compacted], capture_output=True, timeout=600)
+        command = [rerun_binary() or "rerun", "rrd", "optimize", path, "-o", compacted]
+        done = subprocess.run(command, capture_output=True, timeout=600)
         problem = None if done.returncode == 0 and compacted.exists() else done.stderr.decode()[-300:]
     except (OSError, subprocess.TimeoutExpired) as exc:
         problem = str(exc)

@@ -15,6 +15,7 @@ import yaml
 from pydantic import ValidationError
 
 from orchestrator import scene
+from orchestrator.dashboard import motion_blueprint
 from orchestrator.errors import UserError
 from orchestrator.sweep import TrialConfig
 from workers import protocol
@@ -78,19 +79,12 @@ def motion_job(
     return config, job
 
 
-def root_body(config: TrialConfig, trial_id: str) -> str:
-    """The entity of the character's root body, for the camera to follow."""
-    task = Task(config.task)
-    path = scene.body_paths(task.env.model, f"motion/{trial_id}")[1]
-    task.env.close()
-    return path
-
-
 def record(config: TrialConfig, job: protocol.MotionJob, rec: rr.RecordingStream) -> protocol.Motion:
-    """Roll the policy out and log its scene and motion to `rec`."""
+    """Roll the policy out and log its scene and motion to `rec`, with a view that follows it."""
     motion = JobRunner("replay").motion(job)
     task = Task(config.task)
     root = f"motion/{job.job_id.split('/')[0]}"
+    rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1]))
     scene.log_geometry(rec, root, task.env.model)
     times = motion.frame_dt * np.arange(len(motion.xpos))
     scene.log_motion(rec, root, task.env.model, times, motion.xpos, motion.xquat)

@@ -30,6 +30,7 @@ class TaskInfo:
     act_low: np.ndarray
     act_high: np.ndarray
     max_episode_steps: int
+    frame_dt: float  # simulated seconds per env step
 
 
 class Task:
@@ -51,6 +52,7 @@ class Task:
             act_low=np.asarray(box.low, dtype=np.float64),
             act_high=np.asarray(box.high, dtype=np.float64),
             max_episode_steps=int(wrapped.spec.max_episode_steps),
+            frame_dt=float(self.env.dt),
         )
 
 

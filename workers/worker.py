@@ -107,7 +107,7 @@ class JobRunner:
             worker=self.worker_id,
             seconds=time.perf_counter() - started,
             episode_return=episode_return,
-            frame_dt=float(task.env.dt),
+            frame_dt=task.info.frame_dt,
             xpos=xpos,
             xquat=xquat,
         )
