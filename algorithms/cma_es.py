@@ -17,25 +17,46 @@ from __future__ import annotations
 import copy
 import dataclasses
 import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 with warnings.catch_warnings():  # pycma warns at import that matplotlib (cma.plot) is missing
     warnings.simplefilter("ignore")
     import cma
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, PositiveInt
+from pydantic import BaseModel, ConfigDict, Field
 
-from algorithms.base import Evaluate, Evaluated, Policy
-from algorithms.normalizer import ObsNormalizer
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, expect, internal, reported
+from algorithms.common.normalizer import ObsNormalizer
+from workers.contract.kinds import Evaluate, Evaluated
+from workers.contract.wire import Result
 
 
 class CmaEsParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    sigma0: PositiveFloat = 0.5
-    popsize: int | None = Field(default=None, ge=2, description="default: pycma's 4 + 3 ln(n)")
-    eval_episodes: PositiveInt = 1
-    alive_bonus: NonNegativeFloat = 0.0
-    normalize_obs: bool = True
+    sigma0: float = Field(0.5, gt=0, description="initial step size (parameters start at zero)")
+    popsize: int | None = Field(None, ge=2, description="candidates per iteration (none: pycma's 4 + 3 ln n)")
+    eval_episodes: int = Field(
+        1, ge=1, description="episodes per candidate; all candidates of an iteration share the episode seeds"
+    )
+    alive_bonus: float = Field(
+        0.0,
+        ge=0,
+        description="per-step bonus subtracted from the fitness only (e.g. 1.0 for Hopper and Walker2d, 5.0 for "
+        "Humanoid), so CMA-ES does not settle on standing still; reported returns stay the true returns",
+    )
+    normalize_obs: bool = Field(
+        True,
+        description="ARS-style observation normalization from all states seen, merged in candidate order after "
+        "each iteration",
+    )
+
+
+@dataclass(frozen=True)
+class CmaEsMetrics(Metrics):
+    std_return: float = reported("standard deviation of the candidates' mean returns")
+    sigma: float = internal("pycma's step size after the update")
 
 
 class _Randn:
@@ -49,6 +70,13 @@ class _Randn:
         return self.rng.standard_normal(shape)
 
 
+def _stopped(es: cma.CMAEvolutionStrategy) -> str | None:
+    """pycma's own termination criteria (a collapsed step size, flat fitness, ...). Asked once after
+    each tell, in a run and in a replay alike: pycma counts flat iterations as it is asked."""
+    met = es.stop()
+    return "pycma: " + ", ".join(f"{key}={value}" for key, value in met.items()) if met else None
+
+
 class CmaEs:
     def __init__(self, params: CmaEsParams, n_params: int, obs_dim: int, seed: int):
         self.params = params
@@ -60,6 +88,7 @@ class CmaEs:
         self.asked: list[np.ndarray] = []
         self.told: list[np.ndarray] = []  # the fitness values of every tell, for the state
         self.best_policy: Policy | None = None
+        self.stopped: str | None = None
 
     def _new_es(self) -> cma.CMAEvolutionStrategy:
         options = {"randn": _Randn(np.random.default_rng(self.cma_seed)), "verbose": -9, "seed": np.nan}
@@ -71,32 +100,38 @@ class CmaEs:
         self.asked = [np.ascontiguousarray(x) for x in self.es.ask()]
         seeds = self.episode_rng.integers(0, 2**31, size=self.params.eval_episodes, dtype=np.int64)
         obs_mean, obs_std = self.normalizer.mean.copy(), self.normalizer.std()
-        return [Evaluate(x, obs_mean, obs_std, seeds) for x in self.asked]
+        return [Evaluate(params=x, obs_mean=obs_mean, obs_std=obs_std, seeds=seeds) for x in self.asked]
 
-    def tell(self, results: list[Evaluated]) -> dict[str, float]:
+    def tell(self, answers: Sequence[Result]) -> CmaEsMetrics:
+        results = expect(answers, Evaluated)
         if len(results) != len(self.asked):
             raise ValueError(f"expected {len(self.asked)} results, got {len(results)}")
         returns = np.array([r.returns.mean() for r in results])
         fitness = [float(r.returns.mean() - self.params.alive_bonus * r.lengths.mean()) for r in results]
         obs_mean, obs_std = self.normalizer.mean.copy(), self.normalizer.std()
         top = int(np.argmax(returns))
-        if self.best_policy is None or returns[top] > self.best_policy.mean_return:
-            self.best_policy = Policy(self.asked[top].copy(), obs_mean, obs_std, float(returns[top]))
+        best = self.best_policy
+        if best is None or best.mean_return is None or returns[top] > best.mean_return:
+            self.best_policy = best = Policy(self.asked[top].copy(), obs_mean, obs_std, float(returns[top]))
         self.told.append(-np.array(fitness))  # pycma minimizes
         self.told[-1].flags.writeable = False
         self.es.tell(self.asked, list(self.told[-1]))
+        self.stopped = _stopped(self.es)
         if self.params.normalize_obs:
             for r in results:
                 self.normalizer.merge(r.obs_count, r.obs_mean, r.obs_m2)
         self.asked = []
-        return {
-            "episodes": sum(len(r.returns) for r in results),
-            "env_steps": int(sum(r.lengths.sum() for r in results)),
-            "best_return": self.best_policy.mean_return,
-            "mean_return": float(returns.mean()),
-            "std_return": float(returns.std()),
-            "sigma": float(self.es.sigma),
-        }
+        return CmaEsMetrics(
+            episodes=int(sum(len(r.returns) for r in results)),
+            env_steps=int(sum(r.lengths.sum() for r in results)),
+            best_return=best.mean_return,
+            mean_return=float(returns.mean()),
+            std_return=float(returns.std()),
+            sigma=float(self.es.sigma),
+        )
+
+    def stop(self) -> str | None:
+        return self.stopped
 
     def policies(self) -> dict[str, Policy]:
         return {} if self.best_policy is None else {"best": self.best_policy}
@@ -117,6 +152,7 @@ class CmaEs:
         es = self._new_es()
         for fitness in state["told"]:
             es.tell(es.ask(), list(fitness))
+            self.stopped = _stopped(es)
         if not np.array_equal(es.mean, state["es_mean"]):
             raise ValueError("replaying the told fitness values does not rebuild pycma's state (another pycma?)")
         self.es, self.told = es, state["told"]
@@ -126,3 +162,11 @@ class CmaEs:
         self.normalizer.load_state_dict(state["normalizer"])
         self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])
         self.asked = []
+
+
+ALGORITHM = AlgorithmSpec(
+    summary="CMA-ES (pycma) over a policy's flat parameters",
+    params=CmaEsParams,
+    metrics=CmaEsMetrics,
+    build=lambda params, shape: CmaEs(params, shape.n_params, shape.obs_dim, shape.seed),
+)

@@ -7,17 +7,25 @@ that make PPO work on MuJoCo (CleanRL's ppo_continuous_action): observation norm
 snapshot per batch, clipped at +-10), reward scaling by the std of the discounted return (clipped
 at +-10), advantage normalization per minibatch, learning-rate annealing, gradient clipping,
 bootstrapping on truncation but not on termination, orthogonal init.
+
+With `eval_every`, every N-th iteration also asks for `eval_episodes` episodes of the collecting
+policy acting on its mean (no noise), from seeds of (trial seed, iteration): its `eval_return` is
+reported, and it changes nothing else.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from tensordict.nn.distributions import AddStateIndependentNormalScale
@@ -25,12 +33,84 @@ from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOpe
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from algorithms.base import Collect, Collected, Policy, SlotStart
-from algorithms.normalizer import ObsNormalizer
-from algorithms.ppo_params import PpoParams
+from algorithms.common.interface import (
+    AlgorithmSpec,
+    Horizon,
+    Metrics,
+    Policy,
+    TrialShape,
+    expect,
+    internal,
+    reported,
+    returns,
+)
+from algorithms.common.normalizer import ObsNormalizer
+from workers.contract.kinds import Collect, Collected, Evaluate, Evaluated, SlotState
+from workers.contract.policies import layout, pack
+from workers.contract.wire import Request, Result
 
 OBS_CLIP = 10.0
 REWARD_CLIP = 10.0
+
+
+class PpoParams(BaseModel):
+    """Defaults as CleanRL's ppo_continuous_action."""
+
+    model_config = ConfigDict(extra="forbid")
+    frames_per_batch: int = Field(2048, ge=1, description="env steps per iteration, over all slots")
+    num_envs: int = Field(
+        8,
+        ge=1,
+        description="environment slots; each continues across iterations (its MuJoCo state travels with its job), "
+        "so any worker can run any slot",
+    )
+    minibatch_size: int = Field(64, ge=1, description="frames per gradient step")
+    epochs: int = Field(10, ge=1, description="passes over each batch (epochs x frames / minibatch_size steps)")
+    lr: float = Field(3e-4, gt=0, description="Adam's learning rate")
+    anneal_lr: bool = Field(True, description="anneal the learning rate linearly to 0 over the budget")
+    gamma: float = Field(0.99, gt=0, le=1, description="discount")
+    gae_lambda: float = Field(
+        0.95, ge=0, le=1, description="GAE's lambda (torchrl's GAE; bootstraps on truncation, not on termination)"
+    )
+    clip_epsilon: float = Field(0.2, gt=0, description="torchrl's ClipPPOLoss clip range")
+    entropy_coef: float = Field(0.0, ge=0, description="weight of the entropy bonus")
+    value_coef: float = Field(0.5, ge=0, description="weight of the value loss")
+    max_grad_norm: float = Field(0.5, gt=0, description="gradients clipped to this global norm")
+    init_log_std: float = Field(0.0, description="the state-independent log standard deviation at the start")
+    eval_every: int = Field(
+        0, ge=0, description="every N iterations, also run deterministic episodes (the mean action); 0: never"
+    )
+    eval_episodes: int = Field(5, ge=1, description="episodes of each evaluation; their mean is eval_return")
+
+    @model_validator(mode="after")
+    def _divisible(self) -> PpoParams:
+        if self.frames_per_batch % self.num_envs:
+            raise ValueError(
+                f"frames_per_batch ({self.frames_per_batch}) must be a multiple of num_envs ({self.num_envs})"
+            )
+        if self.minibatch_size > self.frames_per_batch:
+            raise ValueError("minibatch_size must not exceed frames_per_batch")
+        return self
+
+
+@dataclass(frozen=True)
+class PpoMetrics(Metrics):
+    mean_length: float | None = reported("mean length of the episodes completed in the batch")
+    policy_loss: float = internal("ClipPPOLoss's objective, mean over the update's minibatches")
+    value_loss: float = internal("the critic's loss, mean over minibatches")
+    entropy_loss: float = internal("the entropy term, mean over minibatches")
+    approx_kl: float = internal("approximate KL divergence between the old and the new policy")
+    clip_fraction: float = internal("fraction of samples whose ratio was clipped")
+    explained_variance: float = internal("1 - Var(value target - value) / Var(value target) after the update")
+    update_fps: float = reported("frames per second of the update alone")
+    eval_return: float | None = returns("mean return of the evaluation episodes (null when none ran)")
+
+
+def max_iterations(params: PpoParams, shape: TrialShape) -> int | None:
+    """Iterations the budget allows, which the learning-rate schedule spans."""
+    limits = [shape.iterations, shape.env_steps and math.ceil(shape.env_steps / params.frames_per_batch)]
+    known = [n for n in limits if n]
+    return min(known) if known else None
 
 
 def _orthogonal(module: torch.nn.Module, gain: float, generator: torch.Generator) -> None:
@@ -41,12 +121,12 @@ def _orthogonal(module: torch.nn.Module, gain: float, generator: torch.Generator
 
 
 class Ppo:
-    def __init__(
-        self, params: PpoParams, obs_dim: int, act_dim: int, hidden: list[int], seed: int, max_iterations: int | None
-    ):
-        self.params, self.obs_dim, self.act_dim = params, obs_dim, act_dim
-        self.max_iterations = max_iterations
-        torch_seed, self_seed = np.random.SeedSequence(seed).spawn(2)
+    def __init__(self, params: PpoParams, shape: TrialShape):
+        self.params, self.shape = params, shape
+        obs_dim, act_dim = self.obs_dim, self.act_dim = shape.obs_dim, shape.act_dim
+        hidden = list(getattr(shape.policy, "hidden", []))
+        self.max_iterations = max_iterations(params, shape)
+        torch_seed, self_seed = np.random.SeedSequence(shape.seed).spawn(2)
         self.torch_rng = torch.Generator().manual_seed(int(torch_seed.generate_state(1)[0]))
         self.rng = np.random.default_rng(self_seed)
 
@@ -81,34 +161,56 @@ class Ppo:
         self.obs_norm = ObsNormalizer(obs_dim)
         self.return_norm = ObsNormalizer(1)  # std of the discounted return, for reward scaling
         self.discounted = np.zeros(params.num_envs)  # per slot, carried across batches
-        self.slots = [SlotStart(False, np.zeros(0), np.zeros(obs_dim), 0, 0, 0.0) for _ in range(params.num_envs)]
+        zero = np.zeros(obs_dim)
+        fresh = SlotState(started=False, physics=np.zeros(0), obs=zero, steps=0, episodes=0, episode_return=0.0)
+        self.slots = [fresh] * params.num_envs  # states are immutable
         self.reset_seed = int(self.rng.integers(2**62))
         self.iteration = 0
         self.best_policy: Policy | None = None
         self.asked: list[Collect] = []
-        self.collecting: Policy | None = None
+        self.collecting = self._policy(None)  # the policy the batch in flight is collected with
 
     def log_std(self) -> np.ndarray:
         return self.scale.state_independent_scale.detach().numpy().astype(np.float64)
 
     def flat_params(self) -> np.ndarray:
-        """The mean network's parameters in the numpy policy layout (weights0, bias0, ...)."""
+        """The mean network's parameters, packed in the layout workers unpack them by."""
         linears = [m for m in self.mean_net.modules() if isinstance(m, torch.nn.Linear)]
-        return np.concatenate([t.detach().numpy().ravel() for m in linears for t in (m.weight, m.bias)]).astype(
-            np.float64
-        )
+        tensors = [t.detach().numpy() for m in linears for t in (m.weight, m.bias)]
+        names = [name for name, _ in layout(self.shape.policy, self.obs_dim, self.act_dim)]
+        return pack(self.shape.policy, self.obs_dim, self.act_dim, dict(zip(names, tensors)))
 
-    def ask(self) -> list[Collect]:
-        frames = self.params.frames_per_batch // self.params.num_envs
+    def ask(self) -> list[Request]:
+        p = self.params
         noise_seed = int(self.rng.integers(2**62))
-        self.collecting = self._policy(None)  # the policy this batch is collected with
-        params, log_std = self.collecting.params, self.collecting.extras["log_std"]
-        obs_mean, obs_std = self.collecting.obs_mean, self.collecting.obs_std
+        self.collecting = self._policy(None)
+        policy = self.collecting
         self.asked = [
-            Collect(slot, frames, params, log_std, obs_mean, obs_std, OBS_CLIP, self.reset_seed, noise_seed, start)
+            Collect(
+                slot=slot,
+                frames=p.frames_per_batch // p.num_envs,
+                params=policy.params,
+                log_std=policy.extras["log_std"],
+                obs_mean=policy.obs_mean,
+                obs_std=policy.obs_std,
+                obs_clip=OBS_CLIP,
+                reset_seed=self.reset_seed,
+                noise_seed=noise_seed,
+                start=start,
+            )
             for slot, start in enumerate(self.slots)
         ]
-        return self.asked
+        if not (p.eval_every and (self.iteration + 1) % p.eval_every == 0):
+            return list(self.asked)
+        seeds = np.random.SeedSequence([self.shape.seed, self.iteration]).generate_state(p.eval_episodes)
+        evaluate = Evaluate(
+            params=policy.params,
+            obs_mean=policy.obs_mean,
+            obs_std=policy.obs_std,
+            obs_clip=OBS_CLIP,
+            seeds=seeds.astype(np.int64),
+        )
+        return [*self.asked, evaluate]
 
     def _normalize(self, obs: np.ndarray) -> torch.Tensor:
         request = self.asked[0]
@@ -126,9 +228,11 @@ class Ppo:
             self.discounted = np.where(ended[:, t], 0.0, self.discounted)
         return np.clip(scaled, -REWARD_CLIP, REWARD_CLIP)
 
-    def tell(self, results: list[Collected]) -> dict[str, Any]:
+    def tell(self, answers: Sequence[Result]) -> PpoMetrics:
         started = time.perf_counter()
         p = self.params
+        results = expect(answers[: len(self.asked)], Collected)
+        evaluated = expect(answers[len(self.asked) :], Evaluated)
         obs = np.stack([r.obs for r in results])  # (envs, T, obs_dim)
         next_obs = np.concatenate([obs[:, 1:], np.stack([r.end.obs for r in results])[:, None]], axis=1)
         for env, r in enumerate(results):
@@ -157,7 +261,8 @@ class Ppo:
         if p.anneal_lr and self.max_iterations:
             for group in self.optimizer.param_groups:
                 group["lr"] = p.lr * max(0.0, 1.0 - self.iteration / self.max_iterations)
-        stats = {"loss_objective": [], "loss_critic": [], "loss_entropy": [], "kl_approx": [], "clip_fraction": []}
+        keys = ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction")
+        stats: dict[str, list[float]] = {key: [] for key in keys}
         for _ in range(p.epochs):
             order = torch.randperm(len(flat), generator=self.torch_rng)
             for start in range(0, len(flat) - p.minibatch_size + 1, p.minibatch_size):
@@ -179,27 +284,32 @@ class Ppo:
         self.obs_norm.merge(len(seen), seen.mean(0), ((seen - seen.mean(0)) ** 2).sum(0))
         self.slots = [r.end for r in results]
         self.iteration += 1
-        returns = np.concatenate([r.episode_returns for r in results])
+        episode_returns = np.concatenate([r.episode_returns for r in results])
         lengths = np.concatenate([r.episode_lengths for r in results])
-        mean_return = float(returns.mean()) if len(returns) else None
-        if mean_return is not None and (self.best_policy is None or mean_return > self.best_policy.mean_return):
+        mean_return = float(episode_returns.mean()) if len(episode_returns) else None
+        best = self.best_policy
+        if mean_return is not None and (best is None or best.mean_return is None or mean_return > best.mean_return):
             self.best_policy = dataclasses.replace(self.collecting, mean_return=mean_return)
         self.asked = []
         update_s = time.perf_counter() - started
-        return {
-            "episodes": len(returns),
-            "env_steps": int(obs.shape[0] * obs.shape[1]),
-            "best_return": None if self.best_policy is None else self.best_policy.mean_return,
-            "mean_return": mean_return,
-            "mean_length": float(lengths.mean()) if len(lengths) else None,
-            "policy_loss": float(np.mean(stats["loss_objective"])),
-            "value_loss": float(np.mean(stats["loss_critic"])),
-            "entropy_loss": float(np.mean(stats["loss_entropy"])),
-            "approx_kl": float(np.mean(stats["kl_approx"])),
-            "clip_fraction": float(np.mean(stats["clip_fraction"])),
-            "explained_variance": explained,
-            "update_fps": obs.shape[0] * obs.shape[1] / update_s,
-        }
+        return PpoMetrics(
+            episodes=len(episode_returns),
+            env_steps=int(obs.shape[0] * obs.shape[1]),
+            best_return=None if self.best_policy is None else self.best_policy.mean_return,
+            mean_return=mean_return,
+            mean_length=float(lengths.mean()) if len(lengths) else None,
+            policy_loss=float(np.mean(stats["loss_objective"])),
+            value_loss=float(np.mean(stats["loss_critic"])),
+            entropy_loss=float(np.mean(stats["loss_entropy"])),
+            approx_kl=float(np.mean(stats["kl_approx"])),
+            clip_fraction=float(np.mean(stats["clip_fraction"])),
+            explained_variance=explained,
+            update_fps=obs.shape[0] * obs.shape[1] / update_s,
+            eval_return=float(evaluated[0].returns.mean()) if evaluated else None,
+        )
+
+    def stop(self) -> str | None:
+        return None
 
     def policies(self) -> dict[str, Policy]:
         return {"latest": self._policy(None)} | ({} if self.best_policy is None else {"best": self.best_policy})
@@ -225,7 +335,7 @@ class Ppo:
                 "obs_norm": self.obs_norm.state_dict(),
                 "return_norm": self.return_norm.state_dict(),
                 "discounted": self.discounted,
-                "slots": [dataclasses.asdict(slot) for slot in self.slots],
+                "slots": [slot.model_dump() for slot in self.slots],
                 "reset_seed": self.reset_seed,
                 "iteration": self.iteration,
                 "best_policy": None if self.best_policy is None else dataclasses.asdict(self.best_policy),
@@ -241,7 +351,22 @@ class Ppo:
         self.obs_norm.load_state_dict(state["obs_norm"])
         self.return_norm.load_state_dict(state["return_norm"])
         self.discounted = state["discounted"]
-        self.slots = [SlotStart(**slot) for slot in state["slots"]]
+        self.slots = [SlotState.model_validate(slot, strict=False) for slot in state["slots"]]
         self.reset_seed, self.iteration = state["reset_seed"], state["iteration"]
         self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])
         self.asked = []
+
+
+def _horizon(params: PpoParams, shape: TrialShape) -> Horizon | None:
+    if not params.anneal_lr:
+        return None
+    return "params.anneal_lr anneals the learning rate over the budget", max_iterations(params, shape)
+
+
+ALGORITHM = AlgorithmSpec(
+    summary="PPO (torchrl's ClipPPOLoss and GAE) on batches collected by workers",
+    params=PpoParams,
+    metrics=PpoMetrics,
+    build=Ppo,
+    horizon=_horizon,
+)

@@ -24,12 +24,12 @@ import torch  # noqa: E402
 import yaml  # noqa: E402
 from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
 
-from algorithms.base import Evaluated  # noqa: E402
 from orchestrator import checkpoints, sweep  # noqa: E402
 from orchestrator.rundir import RunDir, latest_checkpoint  # noqa: E402
 from orchestrator.trials import Trial  # noqa: E402
-from workers import protocol  # noqa: E402
-from workers.worker import JobRunner  # noqa: E402
+from workers.contract import wire  # noqa: E402
+from workers.contract.kinds import Evaluated  # noqa: E402
+from workers.handlers import JobRunner  # noqa: E402
 
 REPEATS = 7
 EVERY = sweep.CheckpointSpec().every
@@ -61,12 +61,12 @@ def one_iteration(trial: Trial) -> tuple[float, dict]:
     """One iteration with its jobs run in this process: (worker seconds, metrics row)."""
     runner = JobRunner("bench")
     seconds = 0.0
-    for job_id, payload, _ in trial.next_jobs(workers=1):
+    for job in trial.next_jobs(workers=1):
         started = time.perf_counter()
-        ok, reply = runner.handle(payload)
+        ok, reply = runner.handle(wire.encode(job))
         seconds += time.perf_counter() - started
         assert ok, reply
-        trial.take(job_id, protocol.decode(reply, trial.job_kind.reply))
+        trial.take(job.job_id, wire.decode(reply, wire.Reply, job.kind))
     return seconds, trial.finish_iteration()
 
 
@@ -75,7 +75,16 @@ def tell_without_rollouts(trial: Trial, iterations: int) -> None:
     rng = np.random.default_rng(0)
     for _ in range(iterations):
         requests = trial.algorithm.ask()
-        fake = [Evaluated(rng.normal(size=1), np.array([100]), 0, np.zeros(11), np.zeros(11)) for _ in requests]
+        fake = [
+            Evaluated(
+                returns=rng.normal(size=1),
+                lengths=np.array([100]),
+                obs_count=100,
+                obs_mean=np.zeros(11),
+                obs_m2=np.zeros(11),
+            )
+            for _ in requests
+        ]
         trial.algorithm.tell(fake)
         trial.iteration += 1
 

@@ -34,11 +34,10 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
 
-from algorithms.base import Evaluated  # noqa: E402
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
-from workers.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
+from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
+from workers.contract.tasks import Task  # noqa: E402
 from workers.rollout import evaluate, run_episode  # noqa: E402
-from workers.tasks import Task  # noqa: E402
 
 TASK = "Hopper-v5"
 POLICY = LinearPolicy()
@@ -107,11 +106,10 @@ def bare_loop(task: Task) -> dict:
             for request in algorithm.ask():
                 arrays = unflatten(POLICY, info.obs_dim, info.act_dim, request.params)
                 policy = NumpyPolicy(arrays, request.obs_mean, request.obs_std, info.act_low, info.act_high)
-                e = evaluate(task, policy, request.seeds)
-                results.append(Evaluated(e.returns, e.lengths, e.obs_count, e.obs_mean, e.obs_m2))
+                results.append(evaluate(task, policy, request.seeds))
             metrics = algorithm.tell(results)
-            episodes += metrics["episodes"]
-            steps[seed] += metrics["env_steps"]
+            episodes += metrics.episodes
+            steps[seed] += metrics.env_steps
         seconds += time.perf_counter() - started
         if seed == SEEDS[0]:
             best = algorithm.policies()["best"]

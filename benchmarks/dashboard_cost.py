@@ -31,7 +31,7 @@ from orchestrator.dashboard import Dashboard  # noqa: E402
 from orchestrator.rundir import RunDir  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
 from orchestrator.trials import Trial, run_trials  # noqa: E402
-from workers import session  # noqa: E402
+from workers.contract import keys  # noqa: E402
 
 REPEATS = 3
 MOTION_EVERY = 5
@@ -69,7 +69,7 @@ def one_run(folder: Path, with_dashboard: bool) -> tuple[float, list[float]]:
     plan = sweep.load(path)
     trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
     endpoint = _free_loopback_endpoint()
-    zsession = zenoh.open(session.config("peer", listen=[endpoint]))
+    zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
     procs = local_workers.spawn(2, endpoint, wait_s=30)
     scheduler = Scheduler(zsession)
     while scheduler.workers < 2:

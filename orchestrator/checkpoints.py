@@ -31,6 +31,10 @@ class CheckpointError(ValueError):
     """A file that is not an intact checkpoint."""
 
 
+class CheckpointVersionError(CheckpointError):
+    """An intact checkpoint of a format version this choreograph does not read."""
+
+
 def encode(meta: dict[str, Any], state: Any) -> bytes:
     arrays: list[np.ndarray] = []
     tree = _encode(state, arrays)
@@ -51,7 +55,7 @@ def decode(data: bytes) -> tuple[dict[str, Any], Any]:
     if magic != MAGIC:
         raise CheckpointError("not a choreograph checkpoint (bad magic)")
     if version != VERSION:
-        raise CheckpointError(f"checkpoint format version {version}; this choreograph reads {VERSION}")
+        raise CheckpointVersionError(f"checkpoint format version {version}; this choreograph reads {VERSION}")
     tail = memoryview(data)[_HEAD.size :]
     if hashlib.sha256(tail).digest() != digest:
         raise CheckpointError("checksum mismatch (truncated or corrupted)")

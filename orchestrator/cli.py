@@ -9,6 +9,7 @@ import socket
 import sys
 import time
 from pathlib import Path
+from typing import IO
 
 from workers.threads import pin_single_thread
 
@@ -98,8 +99,13 @@ def _serving_flags(command: argparse.ArgumentParser) -> None:
     command.add_argument(
         "--workers",
         type=_non_negative,
-        default=os.cpu_count() or 1,
+        default=None,
         help="local worker processes to start (default: CPU count; 0: only external workers)",
+    )
+    command.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run every job in this process: no Zenoh, no workers (the same numbers; breakpoints work)",
     )
     command.add_argument(
         "--listen",
@@ -144,7 +150,7 @@ def _positive(text: str) -> int:
 
 
 def _endpoint(text: str, flag: str) -> str:
-    from workers.session import check_endpoint
+    from workers.contract.keys import check_endpoint
 
     try:
         return check_endpoint(text)
@@ -165,17 +171,17 @@ def _run(args: argparse.Namespace) -> int:
     from orchestrator.trials import Trial
 
     plan = sweep.load(args.sweep, args.override)
-    listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
+    serving = _serving(args)
     _live(args).check()
     trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
-    zsession = _open_session(listen)
+    serving.open()
     try:
         rundir = RunDir.create(args.run_dir or default_path(plan.trials[0].config.name), plan.resolved)
     except UserError:
-        zsession.close()
+        serving.close()
         raise
     what = f"{len(trials)} trials of {args.sweep}"
-    return _drive(what, trials, plan, rundir, zsession, listen, args, stop, restored={})
+    return _drive(what, trials, plan, rundir, serving, args, stop, restored={})
 
 
 def _resume(args: argparse.Namespace) -> int:
@@ -185,7 +191,7 @@ def _resume(args: argparse.Namespace) -> int:
     from orchestrator.trials import Trial
 
     add_seeds = resume.parse_seeds(args.add_seeds) if args.add_seeds else []
-    listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
+    serving = _serving(args)
     _live(args).check()
     rundir = RunDir.open(args.run_dir)
     try:
@@ -193,13 +199,13 @@ def _resume(args: argparse.Namespace) -> int:
         trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
         restored = resume.restore(trials, ran, rundir, _warn)
         rundir.write_sweep(plan.resolved)
-        zsession = _open_session(listen)
+        serving.open()
     except BaseException:
         rundir.close()
         raise
     todo = sum(trial.active for trial in trials)
     what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
-    return _drive(what, trials, plan, rundir, zsession, listen, args, stop, restored)
+    return _drive(what, trials, plan, rundir, serving, args, stop, restored)
 
 
 def _live(args: argparse.Namespace):
@@ -212,50 +218,102 @@ def _warn(text: str) -> None:
     console.print(f"[yellow]warning:[/yellow] {text}", highlight=False, soft_wrap=True)
 
 
-def _open_session(listen: str):
-    import zenoh
-
-    from workers import session
-
-    try:
-        return zenoh.open(session.config("peer", listen=[listen]))
-    except zenoh.ZError as exc:
-        raise UserError(f"--listen {listen}: cannot listen there: {exc}") from None
+def _serving(args: argparse.Namespace) -> _Zenoh | _InProcess:
+    if args.in_process:
+        if args.listen is not None or args.workers is not None:
+            raise UserError("--in-process runs every job in this process: it takes no --listen or --workers")
+        return _InProcess()
+    listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
+    return _Zenoh(listen, os.cpu_count() or 1 if args.workers is None else args.workers)
 
 
-def _drive(what, trials, plan, rundir, zsession, listen: str, args, stop: _Stop, restored: dict) -> int:
-    """Serve the trials with local workers (and any that connect) until they end or a stop."""
-    from orchestrator import local_workers
+class _InProcess:
+    where = "this process (--in-process)"
+
+    def open(self) -> None:
+        pass
+
+    def start(self, rundir):
+        from orchestrator.executor import InProcess
+
+        return InProcess()
+
+    def gone(self) -> str | None:
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+class _Zenoh:
+    """A Zenoh session listening on `listen`, local worker processes and any that connect."""
+
+    def __init__(self, listen: str, workers: int):
+        self.where, self.workers = listen, workers
+        self.procs: list = []
+        self.log: IO[bytes] | None = None
+
+    def open(self) -> None:
+        import zenoh
+
+        from workers.contract import keys
+
+        try:
+            self.session = zenoh.open(keys.config("peer", listen=[self.where]))
+        except zenoh.ZError as exc:
+            raise UserError(f"--listen {self.where}: cannot listen there: {exc}") from None
+
+    def start(self, rundir):
+        from orchestrator import local_workers
+        from orchestrator.scheduler import Scheduler
+
+        self.scheduler = Scheduler(self.session)
+        # Worker output goes to a file: several processes writing to one terminal garble the live table.
+        self.log_path = rundir.path / "workers.log"
+        self.log = open(self.log_path, "ab")
+        # Local workers reach a wildcard listener through loopback.
+        local = self.where.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
+        self.procs = local_workers.spawn(self.workers, local, wait_s=60, log=self.log)
+        return self.scheduler
+
+    def gone(self) -> str | None:
+        if self.procs and self.scheduler.workers == 0 and all(proc.poll() is not None for proc in self.procs):
+            return f"all local workers exited and none other is connected; see {self.log_path}"
+        return None
+
+    def close(self) -> None:
+        from orchestrator import local_workers
+
+        local_workers.stop(self.procs)
+        if self.log is not None:
+            self.log.close()
+        self.session.close()
+
+
+def _drive(what, trials, plan, rundir, serving: _Zenoh | _InProcess, args, stop: _Stop, restored: dict) -> int:
+    """Serve the trials until they end or a stop."""
     from orchestrator.dashboard import Dashboard
     from orchestrator.progress import Progress, summary_table
-    from orchestrator.scheduler import Scheduler
     from orchestrator.trials import run_trials
 
     console.print(
-        f"choreograph: {what}; coordinator on [bold]{listen}[/bold]; results in {rundir.path}", highlight=False
+        f"choreograph: {what}; coordinator on [bold]{serving.where}[/bold]; results in {rundir.path}", highlight=False
     )
-    # Local workers reach a wildcard listener through loopback.
-    local = listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
-    scheduler = Scheduler(zsession)
-    # Worker output goes to a file: several processes writing to one terminal garble the live table.
-    worker_log = open(rundir.path / "workers.log", "ab")
     dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, _live(args))
     for trial in trials:
         dashboard.replay(trial, restored.get(trial.spec.id, []))
-    procs = local_workers.spawn(args.workers, local, wait_s=60, log=worker_log)
+    executor = serving.start(rundir)
 
     def stopping() -> str | None:
         if stop.signal is not None:
             return f"interrupted by {signal.Signals(stop.signal).name}"
-        if procs and scheduler.workers == 0 and all(proc.poll() is not None for proc in procs):
-            return f"all local workers exited and none other is connected; see {rundir.path / 'workers.log'}"
-        return None
+        return serving.gone()
 
     try:
-        with Progress(trials, scheduler, listen, console) as progress:
+        with Progress(trials, executor, serving.where, console) as progress:
             reason = run_trials(
                 trials,
-                scheduler,
+                executor,
                 rundir,
                 plan.checkpoint,
                 on_tick=progress.tick,
@@ -264,9 +322,7 @@ def _drive(what, trials, plan, rundir, zsession, listen: str, args, stop: _Stop,
             )
     finally:
         dashboard.close()
-        local_workers.stop(procs)
-        worker_log.close()
-        zsession.close()
+        serving.close()
         rundir.close()
     rows = [t.summary() for t in trials]
     console.print(summary_table(rows))

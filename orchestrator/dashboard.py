@@ -46,15 +46,16 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from algorithms.base import Policy
+import algorithms
+from algorithms.common.interface import Policy
 from orchestrator import scene
 from orchestrator.errors import UserError
-from orchestrator.registry import ALGORITHMS
+from orchestrator.executor import Completion
 from orchestrator.rundir import write_atomic
-from orchestrator.scheduler import Completion
-from orchestrator.trials import SideJob, Trial
-from workers import protocol
-from workers.tasks import Task, task_info
+from orchestrator.trials import Trial
+from workers.contract import wire
+from workers.contract.kinds import Record, Recorded
+from workers.contract.tasks import Task, task_info
 
 # One application per recording: a viewer keeps one blueprint per application, and the curves'
 # layout would hide the motion.
@@ -170,10 +171,10 @@ class Dashboard:
 
     def _style(self, trial: Trial) -> None:
         trial_id = trial.spec.id
-        self.curves.log(
-            f"trials/returns/{trial_id}", rr.SeriesLines(names=[f"{trial_id} best", f"{trial_id} mean"]), static=True
-        )
-        names = [f"{trial_id} {key}" for key in ALGORITHMS[trial.spec.config.algorithm].internals]
+        returns, internals = _plotted(trial)
+        names = [f"{trial_id} {key.removesuffix('_return')}" for key in returns]
+        self.curves.log(f"trials/returns/{trial_id}", rr.SeriesLines(names=names), static=True)
+        names = [f"{trial_id} {key}" for key in internals]
         self.curves.log(f"trials/internals/{trial_id}", rr.SeriesLines(names=names), static=True)
         config = _config_of(trial)
         if self._configs[config][0] is trial:
@@ -189,7 +190,7 @@ class Dashboard:
 
     # -- the trial loop's observer ------------------------------------------------------------
 
-    def iteration(self, trial: Trial, row: dict[str, Any]) -> list[SideJob]:
+    def iteration(self, trial: Trial, row: dict[str, Any]) -> list[wire.Job]:
         """Log a trial's metrics row; ask for its motion when one is due."""
         self._log_row(trial, row)
         self._flush_configs()
@@ -209,21 +210,22 @@ class Dashboard:
         self.curves.reset_time()
         self.curves.set_time("iteration", sequence=row["iteration"])
         self.curves.set_time("env_steps", sequence=row["env_steps"])
-        returns = [_num(row["best_return"]), _num(row["mean_return"])]
-        self.curves.log(f"trials/returns/{trial.spec.id}", rr.Scalars(returns))
-        internals = ALGORITHMS[trial.spec.config.algorithm].internals
-        self.curves.log(f"trials/internals/{trial.spec.id}", rr.Scalars([_num(row.get(key)) for key in internals]))
+        # .get: rows written before a metric was added to its algorithm (resumed runs) lack it.
+        for view, keys in zip(("returns", "internals"), _plotted(trial)):
+            if keys:
+                self.curves.log(f"trials/{view}/{trial.spec.id}", rr.Scalars([_num(row.get(key)) for key in keys]))
         pending = self._pending[_config_of(trial)]
         pending.setdefault(row["iteration"], {})[trial.spec.id] = (_num(row["best_return"]), _num(row["mean_return"]))
 
     def side_done(self, completion: Completion) -> None:
         trial, iteration = self._motions.pop(completion.job_id)
-        if completion.error is not None:
+        if completion.reply is None:
             print(
                 f"choreograph: motion of {trial.spec.id} at iteration {iteration}: {completion.error}", file=sys.stderr
             )
             return
-        motion: protocol.Motion = completion.result
+        [motion] = completion.reply.results
+        assert isinstance(motion, Recorded)
         start = iteration * self.segment_s
         self.motion.set_time("motion", duration=start)
         self.motion.log(
@@ -233,27 +235,20 @@ class Dashboard:
         model = self._models[trial.spec.config.task].model
         scene.log_motion(self.motion, f"motion/{trial.spec.id}", model, times, motion.xpos, motion.xquat)
 
-    def _motion_job(self, trial: Trial, iteration: int, policy: Policy) -> SideJob:
+    def _motion_job(self, trial: Trial, iteration: int, policy: Policy) -> wire.Job:
         # Kept so that `choreograph replay --iteration` can roll out what this motion shows.
         kept = io.BytesIO()
-        np.savez(kept, **trial.policy_arrays(policy))
+        np.savez(kept, **trial.policy_arrays(policy))  # type: ignore[arg-type]  # as in RunDir.save_policy
         folder = self.folder / "policies" / trial.spec.id
         folder.mkdir(parents=True, exist_ok=True)
         write_atomic(folder / f"{iteration:08d}.npz", kept.getvalue())
         job_id = f"{trial.spec.id}/motion/i{iteration}"
         self._motions[job_id] = (trial, iteration)
         seed = int(np.random.SeedSequence([trial.spec.seed, iteration]).generate_state(1)[0] % 2**31)
-        job = protocol.MotionJob(
-            job_id=job_id,
-            task=trial.spec.config.task,
-            policy=trial.spec.config.policy,
-            obs_clip=float(policy.extras.get("obs_clip", 0.0)),
-            seed=seed,
-            params=policy.params,
-            obs_mean=policy.obs_mean,
-            obs_std=policy.obs_std,
+        record = Record(
+            params=policy.params, obs_mean=policy.obs_mean, obs_std=policy.obs_std, obs_clip=policy.obs_clip, seed=seed
         )
-        return SideJob(job_id, protocol.encode(job), protocol.Motion)
+        return wire.Job(job_id=job_id, task=trial.spec.config.task, policy=trial.spec.config.policy, requests=(record,))
 
     # -- per configuration ---------------------------------------------------------------------
 
@@ -292,7 +287,7 @@ def _compact(path: Path) -> None:
     part stays as it is if that fails."""
     compacted = path.with_name(f".{path.name}.tmp")
     try:
-        command = [rerun_binary() or "rerun", "rrd", "optimize", path, "-o", compacted]
+        command = [rerun_binary() or "rerun", "rrd", "optimize", str(path), "-o", str(compacted)]
         done = subprocess.run(command, capture_output=True, timeout=600)
         problem = None if done.returncode == 0 and compacted.exists() else done.stderr.decode()[-300:]
     except (OSError, subprocess.TimeoutExpired) as exc:
@@ -302,6 +297,12 @@ def _compact(path: Path) -> None:
     else:
         compacted.unlink(missing_ok=True)
         print(f"choreograph: left {path} uncompacted: {problem}", file=sys.stderr)
+
+
+def _plotted(trial: Trial) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The metrics a trial's algorithm declares for the returns and the internals views."""
+    metrics = algorithms.get(trial.spec.config.algorithm).metrics
+    return ("best_return", "mean_return", *metrics.plotted("returns")), metrics.plotted("internals")
 
 
 def _config_of(trial: Trial) -> str:

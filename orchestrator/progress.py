@@ -9,7 +9,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
-from orchestrator.scheduler import Scheduler
+from orchestrator.executor import Executor
 from orchestrator.trials import Trial
 
 REFRESH_S = 0.5
@@ -20,7 +20,7 @@ def _fmt(value: float | None) -> str:
 
 
 class Progress:
-    def __init__(self, trials: list[Trial], scheduler: Scheduler, endpoint: str, console: Console):
+    def __init__(self, trials: list[Trial], scheduler: Executor, endpoint: str, console: Console):
         self.trials, self.scheduler, self.endpoint = trials, scheduler, endpoint
         self.console = console
         self.started = time.monotonic()

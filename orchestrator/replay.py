@@ -18,10 +18,11 @@ from orchestrator import scene
 from orchestrator.dashboard import motion_blueprint
 from orchestrator.errors import UserError
 from orchestrator.sweep import TrialConfig
-from workers import protocol
-from workers.policies import layout
-from workers.tasks import Task, task_info
-from workers.worker import JobRunner
+from workers.contract import wire
+from workers.contract.kinds import Record, Recorded
+from workers.contract.policies import layout
+from workers.contract.tasks import Task, task_info
+from workers.handlers import JobRunner
 
 
 def policy_file(run_dir: Path, trial_id: str, iteration: int | None) -> Path:
@@ -41,7 +42,7 @@ def policy_file(run_dir: Path, trial_id: str, iteration: int | None) -> Path:
 
 def motion_job(
     run_dir: Path, trial_id: str, iteration: int | None, seed: int
-) -> tuple[TrialConfig, protocol.MotionJob]:
+) -> tuple[TrialConfig, wire.Job]:
     config_path = run_dir / "trials" / trial_id / "config.yaml"
     path = policy_file(run_dir, trial_id, iteration)
     try:
@@ -64,24 +65,23 @@ def motion_job(
     except (OSError, KeyError, ValueError) as exc:
         raise UserError(f"{path}: not a policy of this trial: {exc}") from None
     try:
-        job = protocol.MotionJob(
-            job_id=f"{trial_id}/replay",
-            task=config.task,
-            policy=config.policy,
+        record = Record(
             obs_clip=obs_clip,
             seed=seed,
             params=np.concatenate([p.ravel() for p in params]),
             obs_mean=np.asarray(obs_mean, dtype=np.float64),
             obs_std=np.asarray(obs_std, dtype=np.float64),
         )
+        job = wire.Job(job_id=f"{trial_id}/replay", task=config.task, policy=config.policy, requests=(record,))
     except ValidationError as exc:
         raise UserError(f"{path}: {exc.errors()[0]['msg']}") from None
     return config, job
 
 
-def record(config: TrialConfig, job: protocol.MotionJob, rec: rr.RecordingStream) -> protocol.Motion:
+def record(config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recorded:
     """Roll the policy out and log its scene and motion to `rec`, with a view that follows it."""
-    motion = JobRunner("replay").motion(job)
+    [motion] = JobRunner("replay").run(job).results
+    assert isinstance(motion, Recorded)
     task = Task(config.task)
     root = f"motion/{job.job_id.split('/')[0]}"
     rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1]))

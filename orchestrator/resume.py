@@ -12,9 +12,9 @@ from typing import Any
 
 import yaml
 
+import algorithms
 from orchestrator import sweep
 from orchestrator.errors import UserError
-from orchestrator.registry import ALGORITHMS
 from orchestrator.rundir import SWEEP, RunDir
 from orchestrator.trials import Trial, budget_used, restore_trial, settle_trial, trial_shape
 
@@ -60,12 +60,13 @@ def restore(
         before = ran_by_id.get(trial.spec.id)
         if before is None:
             continue  # an added seed: a new trial
-        entry = ALGORITHMS[trial.spec.config.algorithm]
-        old = entry.horizon(before.params, trial_shape(before))
-        new = entry.horizon(trial.spec.params, trial_shape(trial.spec))
+        horizon = algorithms.get(trial.spec.config.algorithm).horizon
+        old = horizon(before.params, trial_shape(before))
+        new = horizon(trial.spec.params, trial_shape(trial.spec))
         if old != new:
+            why = next(h for h in (old, new) if h is not None)[0]
             raise UserError(
-                f"budget: {(old or new)[0]}, so trial {trial.spec.id} cannot be extended to equal a longer run; "
+                f"budget: {why}, so trial {trial.spec.id} cannot be extended to equal a longer run; "
                 "resume with the budget it started with, or start a new run"
             )
         budget = trial.spec.config.budget

@@ -180,11 +180,13 @@ class RunDir:
         for old in checkpoint_files(folder)[keep:]:
             old.unlink()
 
-    def save_policy(self, trial_id: str, name: str, arrays: dict[str, np.ndarray], torch_state: Any = None) -> None:
+    def save_policy(
+        self, trial_id: str, name: str, arrays: dict[str, np.ndarray | np.generic], torch_state: Any = None
+    ) -> None:
         """`<name>_policy.npz` for numpy, and `<name>_policy.pt` (a torch state dict) where there is one."""
         folder = self.trial_dir(trial_id)
         tmp = folder / f".{name}_policy.tmp.npz"
-        np.savez(tmp, **arrays)
+        np.savez(tmp, **arrays)  # type: ignore[arg-type]  # mypy matches **arrays against allow_pickle
         os.replace(tmp, folder / f"{name}_policy.npz")
         if torch_state is not None:
             import torch  # only learners with torch modules hand one over
@@ -215,6 +217,8 @@ def latest_checkpoint(folder: Path, warn: Callable[[str], None]) -> tuple[dict, 
     for path in checkpoint_files(folder):
         try:
             meta, state = checkpoints.decode(path.read_bytes())
+        except checkpoints.CheckpointVersionError as exc:  # not damaged: falling back would redo its work
+            raise UserError(f"{path}: {exc}; resume it with the choreograph that wrote it") from None
         except (OSError, checkpoints.CheckpointError) as exc:
             warn(f"{path}: damaged checkpoint skipped ({exc})")
             continue

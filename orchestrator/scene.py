@@ -32,7 +32,7 @@ def log_geometry(rec: rr.RecordingStream, root: str, model: mujoco.MjModel) -> i
         if shape is None:
             continue
         path = f"{bodies[model.geom_bodyid[g]]}/{_name(model.geom(g).name, f'geom{g}')}"
-        pose = rr.Transform3D(translation=model.geom_pos[g], quaternion=_xyzw(model.geom_quat[g]))
+        pose = rr.Transform3D(translation=model.geom_pos[g], quaternion=rr.Quaternion(xyzw=_xyzw(model.geom_quat[g])))
         rec.log(path, pose, shape, static=True)
         drawn += 1
     return drawn

@@ -23,30 +23,24 @@ import itertools
 import queue
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import zenoh
 
-from workers import protocol, session
+from orchestrator.executor import Check, Completion, read_reply
+from workers.contract import keys, wire
 
 DROP_PAUSE_S = 1.0
-
-
-@dataclass
-class Completion:
-    job_id: str
-    result: protocol.Message | None  # the decoded reply when the job ran
-    error: str | None  # why the job failed (the worker's JobError reason, or the scheduler's)
 
 
 @dataclass
 class _Job:
     job_id: str
     payload: bytes
-    expected: type[protocol.Message]
+    kind: type[wire.Request] | None
     priority: tuple
-    check: Callable[[protocol.Message], str | None]
+    check: Check
     attempt: int = 0
     worker: str | None = None
     failed_on: set[str] = field(default_factory=set)  # workers it was lost, dropped or timed out on
@@ -76,26 +70,30 @@ class Scheduler:
         self._completed: list[Completion] = []
         self.jobs_sent = 0
         self._subscriber = zsession.liveliness().declare_subscriber(
-            session.WORKER_TOKENS, zenoh.handlers.Callback(self._on_token, indirect=False), history=True
+            keys.WORKER_TOKENS, zenoh.handlers.Callback(self._on_token, indirect=False), history=True
         )
 
     # -- public interface ---------------------------------------------------------------------
 
-    def submit(
+    def submit(self, job: wire.Job, priority: tuple) -> None:
+        self.submit_encoded(job.job_id, wire.encode(job), priority, job.kind, job.accepts)
+
+    def submit_encoded(
         self,
         job_id: str,
         payload: bytes,
-        expected: type[protocol.Message],
         priority: tuple,
-        check: Callable[[protocol.Message], str | None] = lambda result: None,
+        kind: type[wire.Request] | None = None,
+        check: Check = lambda reply: None,
     ) -> None:
-        """`check` inspects a decoded reply and returns why it does not answer the job, if it does not."""
+        """A job as bytes (`kind` None: bytes that may not even decode, as tests send); `check`
+        returns why a decoded reply does not answer the job, if it does not."""
         if job_id in self._jobs:
             raise ValueError(f"job {job_id} is already scheduled")
-        self._jobs[job_id] = _Job(job_id, payload, expected, priority, check)
+        self._jobs[job_id] = _Job(job_id, payload, kind, priority, check)
         self._enqueue(job_id)
 
-    def cancel(self, job_ids: list[str]) -> None:
+    def cancel(self, job_ids: Iterable[str]) -> None:
         """Forget these jobs; replies still in flight are ignored."""
         for job_id in job_ids:
             job = self._jobs.pop(job_id, None)
@@ -139,12 +137,13 @@ class Scheduler:
     # -- zenoh callbacks (zenoh's threads: enqueue only) --------------------------------------
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        self._events.put(("token", session.worker_id_of(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT))
+        self._events.put(("token", keys.worker_id_of(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT))
 
     def _reply_handler(self, job_id: str, attempt: int) -> zenoh.handlers.Callback:
         def on_reply(reply: zenoh.Reply) -> None:
             ok = reply.ok is not None
             sample = reply.ok if ok else reply.err
+            assert sample is not None
             self._events.put(("reply", job_id, attempt, ok, sample.payload.to_bytes()))
 
         def on_final() -> None:
@@ -171,25 +170,17 @@ class Scheduler:
             job = self._jobs.get(job_id)
             if job is None:
                 return  # completed, failed or cancelled already: a duplicate
-            if ok:
-                try:
-                    result = protocol.decode(payload, job.expected)
-                    problem = f"it names job {result.job_id}" if result.job_id != job_id else job.check(result)
-                except protocol.ProtocolError as exc:
-                    problem = str(exc)
-                if problem is None:
-                    self._finish(job, Completion(job_id, result, None))
-                elif attempt == job.attempt:
-                    print(f"choreograph: rejected the reply to {job_id}: {problem}", file=sys.stderr)
-                    self._retry(job_id, f"rejected reply: {problem}")
-                return
             try:
-                error = protocol.decode(payload, protocol.JobError)
-            except protocol.ProtocolError:  # Zenoh's own error (e.g. a timeout): the job did not run
+                done = read_reply(job_id, payload, ok, job.kind, job.check)
+            except wire.ProtocolError:  # Zenoh's own error (e.g. a timeout): the job did not run
                 if attempt == job.attempt:
                     self._dropped(job, payload.decode(errors="replace")[:200])
                 return
-            self._finish(job, Completion(job_id, None, error.reason))
+            if isinstance(done, Completion):
+                self._finish(job, done)
+            elif attempt == job.attempt:
+                print(f"choreograph: rejected the reply to {job_id}: {done}", file=sys.stderr)
+                self._retry(job_id, f"rejected reply: {done}")
         elif kind == "final":
             _, job_id, attempt = event
             job = self._jobs.get(job_id)
@@ -240,7 +231,7 @@ class Scheduler:
             worker.jobs.add(job_id)
             self.jobs_sent += 1
             self._session.get(
-                session.job_key(worker.id),
+                keys.job_key(worker.id),
                 self._reply_handler(job_id, job.attempt),
                 payload=job.payload,
                 consolidation=zenoh.ConsolidationMode.NONE,

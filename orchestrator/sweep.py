@@ -14,6 +14,7 @@ import itertools
 import re
 import types
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,10 +31,10 @@ from pydantic import (
     model_validator,
 )
 
+import algorithms
 from orchestrator.errors import UserError
-from orchestrator.registry import ALGORITHMS
-from workers.policies import LinearPolicy, PolicySpec
-from workers.tasks import task_ids
+from workers.contract.policies import LinearPolicy, PolicySpec
+from workers.contract.tasks import task_ids
 
 KeyPath = tuple[str | int, ...]
 
@@ -110,15 +111,18 @@ class TrialConfig(BaseModel):
     @field_validator("algorithm")
     @classmethod
     def _known_algorithm(cls, name: str) -> str:
-        return _one_of(name, list(ALGORITHMS), "algorithm")
+        return _one_of(name, list(algorithms.names()), "algorithm")
 
     @field_validator("task")
     @classmethod
     def _known_task(cls, name: str) -> str:
         return _one_of(name, list(task_ids()), "gymnasium MuJoCo v5 env id")
 
+    def params_model(self) -> type[BaseModel]:
+        return algorithms.get(self.algorithm).params
+
     def algorithm_params(self) -> BaseModel:
-        return ALGORITHMS[self.algorithm].params.model_validate(self.params)
+        return self.params_model().model_validate(self.params)
 
 
 # Keys of a sweep file that shape the run rather than any one trial.
@@ -180,7 +184,7 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise UserError(f"-o {text}: the value is not valid YAML: {exc}") from None
 
 
-def load(path: str | Path, overrides: list[str] = ()) -> Sweep:
+def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
     """Read, override, validate and expand a sweep file; raises UserError on any problem."""
     path = Path(path)
     try:
@@ -214,7 +218,7 @@ def load(path: str | Path, overrides: list[str] = ()) -> Sweep:
         try:
             params = config.algorithm_params()
         except ValidationError as exc:
-            problems += report.lines_of(exc, ("params",), origins)
+            problems += report.lines_of(exc, ("params",), origins, config.params_model())
             continue
         label = " ".join(f"{key}={_short(value)}" for key, value in varied.items())
         for seed in base.seeds:
@@ -285,14 +289,19 @@ class _Report:
     lines: dict[KeyPath, int]
 
     def lines_of(
-        self, exc: ValidationError, prefix: KeyPath, origins: dict[KeyPath, tuple[str, int | None]]
+        self,
+        exc: ValidationError,
+        prefix: KeyPath,
+        origins: dict[KeyPath, tuple[str, int | None]],
+        params: type[BaseModel] | None = None,
     ) -> list[str]:
-        """One line per problem: where it came from, the key path, what was expected."""
+        """One line per problem: where it came from, the key path, what was expected (`params`: the
+        trial's algorithm's params model, whose keys a misspelled params key is offered)."""
         out = []
         for err in exc.errors():
             loc = (*prefix, *_clean_loc(err["loc"]))
             key = ".".join(map(str, loc)) or "(top level)"
-            out.append(f"{self._where(loc, origins)}: {key}: {self._explain(err, loc)}")
+            out.append(f"{self._where(loc, origins)}: {key}: {self._explain(err, loc, params)}")
         return out
 
     def _where(self, loc: KeyPath, origins: dict[KeyPath, tuple[str, int | None]]) -> str:
@@ -305,9 +314,9 @@ class _Report:
                 return f"{self.path}:{self.lines[loc[:n]]}"
         return str(self.path)
 
-    def _explain(self, err: dict, loc: KeyPath) -> str:
+    def _explain(self, err: Any, loc: KeyPath, params: type[BaseModel] | None) -> str:
         if err["type"] == "extra_forbidden":
-            allowed = _allowed_keys(loc[:-1])
+            allowed = _allowed_keys(loc[:-1], params)
             hint = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
             guess = f"; did you mean {hint[0]!r}?" if hint else ""
             return f"unknown key; expected one of: {', '.join(allowed)}{guess}"
@@ -329,13 +338,11 @@ def _clean_loc(loc: tuple) -> KeyPath:
     return tuple(loc)
 
 
-def _allowed_keys(parent: KeyPath) -> list[str]:
+def _allowed_keys(parent: KeyPath, params: type[BaseModel] | None) -> list[str]:
     """Keys a mapping at `parent` accepts, for suggestions."""
-    if parent[:1] == ("params",):
-        models: list[type[BaseModel]] = [entry.params for entry in ALGORITHMS.values()]
-        parent = parent[1:]
-    else:
-        models = [SweepFile]
+    models: list[type[BaseModel]] = [SweepFile]
+    if parent[:1] == ("params",) and params is not None:
+        models, parent = [params], parent[1:]
     for part in parent:
         models = [
             m for model in models if part in model.model_fields for m in _models_in(model.model_fields[part].annotation)

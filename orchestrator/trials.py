@@ -1,36 +1,37 @@
 """The trial loop: algorithms ask, workers roll out, results are told back in request order.
 
-All trials of a sweep run at once: each holds at most one iteration of jobs in the scheduler, and
-the scheduler serves the trials that are furthest behind first (by iteration, then trial number).
+An iteration's requests may be of several kinds; consecutive requests of one kind that agree on
+their shared fields travel in one job. All trials of a sweep run at once: each holds at most one
+iteration of jobs in the executor, which serves the trials that are furthest behind first (by
+iteration, then trial number).
 Trials thus advance together, and to the end of the run other trials' jobs fill the gaps that one
 iteration's stragglers would leave on idle workers. A trial's numbers depend only on its config
 and seed: results are applied in request order whatever order replies arrive in.
 
-Every `checkpoint.every` iterations, at its end, and when the run stops early, a trial's state as of
-its last completed iteration goes to a checkpoint. A resumed trial continues from there exactly:
-the iterations after it are computed again, with the same numbers.
+A trial ends at its budget ("finished"), or earlier when its algorithm's `stop()` gives a reason
+("stopped"). Every `checkpoint.every` iterations, at its end, and when the run stops early, a
+trial's state as of its last completed iteration goes to a checkpoint. A resumed trial continues
+from there exactly: the iterations after it are computed again, with the same numbers.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
-from algorithms.base import Policy
+import algorithms
+from algorithms.common.interface import Policy, TrialShape
 from orchestrator import checkpoints
 from orchestrator.errors import UserError
-from orchestrator.jobs import JOB_KINDS, JobKind
-from orchestrator.registry import ALGORITHMS, TrialShape
+from orchestrator.executor import Completion, Executor
 from orchestrator.rundir import RunDir, latest_checkpoint
-from orchestrator.scheduler import Completion, Scheduler
 from orchestrator.sweep import Budget, CheckpointSpec, TrialSpec
-from workers import protocol
-from workers.policies import num_params, unflatten
-from workers.tasks import task_info
+from workers.contract import wire
+from workers.contract.policies import num_params, unflatten
+from workers.contract.tasks import task_info
 
 SUMMARY_EVERY_S = 2.0
 # Long enough that per-job costs (messages, decoding, policy set-up) stay small next to the
@@ -45,9 +46,10 @@ def trial_shape(spec: TrialSpec) -> TrialShape:
     return TrialShape(
         obs_dim=info.obs_dim,
         act_dim=info.act_dim,
+        policy=config.policy,
         n_params=num_params(config.policy, info.obs_dim, info.act_dim),
-        hidden=list(getattr(config.policy, "hidden", [])),
         seed=spec.seed,
+        episodes=config.budget.episodes,
         env_steps=config.budget.env_steps,
         iterations=config.budget.iterations,
     )
@@ -58,7 +60,7 @@ class Trial:
         self.spec = spec
         self.index = index
         self.info = task_info(spec.config.task)
-        self.algorithm = ALGORITHMS[spec.config.algorithm].build(spec.params, trial_shape(spec))
+        self.algorithm = algorithms.get(spec.config.algorithm).build(spec.params, trial_shape(spec))
         self.status = "pending"
         self.reason: str | None = None
         self.iteration = self.episodes = self.env_steps = 0
@@ -67,11 +69,12 @@ class Trial:
         self.started_at: float | None = None
         self.elapsed_s = 0.0
         self.steps_per_s = 0.0  # over the last iteration
-        self._kind: JobKind | None = None  # how this iteration's requests travel
-        self._results: list = []  # one per request, None until its job is back
+        self._results: list[wire.Result | None] = []  # one per request, None until its job is back
         self._jobs: dict[str, range] = {}  # job id -> the requests it holds
-        self._job_seconds = 0.0  # worker time of this iteration's jobs
-        self._seconds_per_candidate: float | None = None
+        self._kinds: dict[str, str] = {}  # job id -> its kind
+        self._job_seconds: dict[str, list[tuple[float, int]]] = {}  # kind -> (seconds, requests) per job
+        # Per kind: worker seconds per request, judged by the last iteration, for batching.
+        self._seconds_per_request: dict[str, float] = {}
         self.checkpoint: int | None = None  # iteration of the newest checkpoint on disk
 
     @property
@@ -81,59 +84,63 @@ class Trial:
     def job_ids(self) -> list[str]:
         return list(self._jobs)
 
-    def next_jobs(self, workers: int) -> list[tuple[str, bytes, int]]:
-        """Encoded jobs of the next iteration: (job id, payload, requests in it).
+    def next_jobs(self, workers: int) -> list[wire.Job]:
+        """The next iteration's jobs, each holding consecutive requests that can travel together.
 
         Requests are batched so a job lasts about JOB_TARGET_S (judged by the last iteration),
         while every worker still gets two jobs of the iteration. How requests are batched never
-        changes a number: each runs on its own seeds and comes back as its own row.
+        changes a number: each runs on its own seeds and comes back as its own result.
         """
         if self.started_at is None:
             self.started_at, self.status = time.monotonic() - self.elapsed_s, "running"
-        requests = self.algorithm.ask()
-        self._kind = JOB_KINDS[type(requests[0])]
+        requests = list(self.algorithm.ask())
         self._results = [None] * len(requests)
-        shared = all(self._kind.shared(requests[0], r) for r in requests)
-        per_job = self._candidates_per_job(len(requests), workers) if shared else 1
-        self._jobs = {}
+        self._jobs, self._kinds = {}, {}
         jobs = []
-        for start in range(0, len(requests), per_job):
-            chunk = requests[start : start + per_job]
-            job_id = f"{self.spec.id}/i{self.iteration}/{start}-{start + len(chunk)}"
-            self._jobs[job_id] = range(start, start + len(chunk))
-            jobs.append((job_id, protocol.encode(self._kind.build(job_id, self.spec.config, chunk)), len(chunk)))
+        start = 0
+        while start < len(requests):
+            run = start + 1  # requests[start:run] can share a job
+            while run < len(requests) and requests[start].batches_with(requests[run]):
+                run += 1
+            per_job = self._per_job(requests[start].KIND, run - start, workers)
+            for first in range(start, run, per_job):
+                last = min(first + per_job, run)
+                job_id = f"{self.spec.id}/i{self.iteration}/{first}-{last}"
+                self._jobs[job_id], self._kinds[job_id] = range(first, last), requests[start].KIND
+                config = self.spec.config
+                batch = tuple(requests[first:last])
+                jobs.append(wire.Job(job_id=job_id, task=config.task, policy=config.policy, requests=batch))
+            start = run
         return jobs
 
-    def _candidates_per_job(self, candidates: int, workers: int) -> int:
-        if self._seconds_per_candidate is None:
+    def _per_job(self, kind: str, requests: int, workers: int) -> int:
+        seconds = self._seconds_per_request.get(kind)
+        if seconds is None:
             return 1
-        by_time = round(JOB_TARGET_S / max(self._seconds_per_candidate, 1e-6))
-        by_balance = candidates // (2 * max(workers, 1))
-        return max(1, min(by_time, by_balance))
+        by_time = round(JOB_TARGET_S / max(seconds, 1e-6))
+        by_balance = requests // (2 * max(workers, 1))
+        return max(1, min(by_time, by_balance, wire.MAX_ROWS))
 
-    @property
-    def job_kind(self) -> JobKind:
-        return self._kind
-
-    def take(self, job_id: str, result: protocol.Message) -> bool:
-        """Store a job's rows; True once the iteration has all of them."""
-        for index, row in zip(self._jobs[job_id], self._kind.results(result)):
-            self._results[index] = row
-        self._job_seconds += result.seconds
+    def take(self, job_id: str, reply: wire.Reply) -> bool:
+        """Store a job's results; True once the iteration has all of them."""
+        for index, result in zip(self._jobs[job_id], reply.results):
+            self._results[index] = result
+        self._job_seconds.setdefault(self._kinds[job_id], []).append((reply.seconds, len(reply.results)))
         return all(r is not None for r in self._results)
 
     def finish_iteration(self) -> dict[str, Any]:
         """Tell the algorithm; returns this iteration's metrics row."""
-        metrics = self.algorithm.tell(self._results)
-        self._seconds_per_candidate = self._job_seconds / len(self._results)
-        self._results, self._jobs, self._job_seconds = [], {}, 0.0
+        metrics = self.algorithm.tell([r for r in self._results if r is not None]).row()
+        for kind, jobs in self._job_seconds.items():
+            self._seconds_per_request[kind] = sum(s for s, _ in jobs) / sum(n for _, n in jobs)
+        self._results, self._jobs, self._kinds, self._job_seconds = [], {}, {}, {}
         self.iteration += 1
         self.episodes += metrics.pop("episodes")
         steps = metrics.pop("env_steps")
         self.env_steps += steps
         self.best_return = metrics["best_return"]
         self.last_mean_return = metrics["mean_return"]
-        elapsed = time.monotonic() - self.started_at
+        elapsed = time.monotonic() - (self.started_at or time.monotonic())
         self.steps_per_s = steps / max(elapsed - self.elapsed_s, 1e-9)
         self.elapsed_s = elapsed
         row = {
@@ -144,9 +151,15 @@ class Trial:
             "elapsed_s": round(self.elapsed_s, 3),
             "wall_time": round(time.time(), 3),
         }
+        self._settle_status()
+        return row
+
+    def _settle_status(self) -> None:
+        """Finished at the budget; stopped earlier when the algorithm says why."""
         if self.budget_reached():
             self.status = "finished"
-        return row
+        elif (reason := self.algorithm.stop()) is not None:
+            self.status, self.reason = "stopped", reason
 
     def budget_used(self) -> float:
         """How far along the budget the trial is: 1.0 once any of its limits is reached."""
@@ -164,7 +177,7 @@ class Trial:
             "best_return": self.best_return,
             "last_mean_return": self.last_mean_return,
             "elapsed_s": self.elapsed_s,
-            "seconds_per_candidate": self._seconds_per_candidate,
+            "seconds_per_request": dict(self._seconds_per_request),
             "algorithm": self.algorithm.state_dict(),
         }
 
@@ -172,8 +185,12 @@ class Trial:
         self.algorithm.load_state_dict(state["algorithm"])
         self.iteration, self.episodes, self.env_steps = state["iteration"], state["episodes"], state["env_steps"]
         self.best_return, self.last_mean_return = state["best_return"], state["last_mean_return"]
-        self.elapsed_s, self._seconds_per_candidate = state["elapsed_s"], state["seconds_per_candidate"]
-        self.status = "finished" if self.iteration and self.budget_reached() else "pending"
+        self.elapsed_s = state["elapsed_s"]
+        # Only a hint for batching, which changes no number: checkpoints before v2 held one float.
+        self._seconds_per_request = dict(state.get("seconds_per_request", {}))
+        self.status, self.reason = "pending", None
+        if self.iteration:
+            self._settle_status()
 
     def checkpoint_meta(self) -> dict[str, Any]:
         """What a checkpoint must match to continue this trial: its id and its config bar the budget
@@ -185,7 +202,7 @@ class Trial:
         if self.started_at is not None:
             self.elapsed_s = time.monotonic() - self.started_at
 
-    def policy_arrays(self, policy: Policy) -> dict[str, np.ndarray]:
+    def policy_arrays(self, policy: Policy) -> dict[str, np.ndarray | np.generic]:
         """A policy as plain numpy arrays (layers, normalizer, action bounds, algorithm extras)."""
         arrays = unflatten(self.spec.config.policy, self.info.obs_dim, self.info.act_dim, policy.params)
         return {
@@ -217,18 +234,10 @@ class Trial:
         return row
 
 
-@dataclass(frozen=True)
-class SideJob:
-    """A job run for an observer (the dashboard's motion recordings), outside any trial's numbers."""
-
-    job_id: str
-    payload: bytes
-    reply: type[protocol.Message]
-
-
 class Observer(Protocol):
-    def iteration(self, trial: Trial, row: dict[str, Any]) -> list[SideJob]:
-        """A trial's metrics row, as it goes to metrics.jsonl; returns side jobs to run."""
+    def iteration(self, trial: Trial, row: dict[str, Any]) -> list[wire.Job]:
+        """A trial's metrics row, as it goes to metrics.jsonl; returns side jobs to run for it,
+        outside any trial's numbers (the dashboard's motion recordings)."""
 
     def side_done(self, completion: Completion) -> None:
         """A side job came back (or failed: completion.error)."""
@@ -241,7 +250,7 @@ def budget_used(budget: Budget, iteration: int, episodes: int, env_steps: int) -
 
 def run_trials(
     trials: list[Trial],
-    scheduler: Scheduler,
+    executor: Executor,
     rundir: RunDir,
     checkpoint: CheckpointSpec,
     on_tick: Callable[[], None] = lambda: None,
@@ -261,7 +270,7 @@ def run_trials(
     for trial in trials:
         rundir.start_trial(trial.spec.id, trial.spec.config.model_dump(mode="json") | {"seed": trial.spec.seed})
         if trial.active:
-            _submit(trial, scheduler)
+            _submit(trial, executor)
     rundir.write_summary([t.summary() for t in trials])
     last_summary = time.monotonic()
     reason = None
@@ -269,8 +278,8 @@ def run_trials(
         reason = stop()
         if reason is not None:
             break
-        for done in scheduler.wait(0.25):
-            if done.job_id in side:
+        for done in executor.wait(0.25):
+            if done.job_id in side and observer is not None:
                 side.discard(done.job_id)
                 observer.side_done(done)
                 continue
@@ -278,17 +287,17 @@ def run_trials(
             if not trial.active:
                 continue
             if done.error is not None:
-                scheduler.cancel(trial.job_ids())
+                executor.cancel(trial.job_ids())
                 trial.fail(f"job {done.job_id}: {done.error}")
                 _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
                 continue
-            if not trial.take(done.job_id, done.result):
+            if done.reply is None or not trial.take(done.job_id, done.reply):
                 continue
             before = trial.algorithm.policies()
             row = trial.finish_iteration()
             rundir.append_metrics(trial.spec.id, row)
             for job in observer.iteration(trial, row) if observer else ():
-                scheduler.submit(job.job_id, job.payload, job.reply, (trial.iteration, trial.index, -1))
+                executor.submit(job, (trial.iteration, trial.index, -1))
                 side.add(job.job_id)
             for name, policy in trial.algorithm.policies().items():
                 if policy is not before.get(name):
@@ -298,22 +307,22 @@ def run_trials(
                 _save(trial, unsaved.pop(trial.spec.id), rundir, checkpoint)
                 last_summary = 0.0  # the summary says which iteration resumes
             if trial.active:
-                _submit(trial, scheduler)
+                _submit(trial, executor)
         on_tick()
         if time.monotonic() - last_summary > SUMMARY_EVERY_S:
             rundir.write_summary([t.summary() for t in trials])
             last_summary = time.monotonic()
     deadline = time.monotonic() + SIDE_JOBS_WAIT_S
     while side and reason is None and time.monotonic() < deadline:
-        for done in scheduler.wait(0.25):
-            if done.job_id in side:
+        for done in executor.wait(0.25):
+            if done.job_id in side and observer is not None:
                 side.discard(done.job_id)
                 observer.side_done(done)
         reason = stop()
-    scheduler.cancel(list(side))
+    executor.cancel(list(side))
     if reason is not None:
         for trial in trials:
-            scheduler.cancel(trial.job_ids())
+            executor.cancel(trial.job_ids())
             _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
             if trial.active:
                 trial.status = "interrupted"
@@ -359,11 +368,6 @@ def _save(trial: Trial, state: dict[str, Any] | None, rundir: RunDir, checkpoint
     trial.checkpoint = state["iteration"]
 
 
-def _submit(trial: Trial, scheduler: Scheduler) -> None:
-    for position, (job_id, payload, rows) in enumerate(trial.next_jobs(scheduler.workers)):
-
-        def check(result: protocol.Message, rows: int = rows, kind: JobKind = trial.job_kind) -> str | None:
-            got = kind.rows(result)
-            return None if got == rows else f"{got} rows for {rows} requests"
-
-        scheduler.submit(job_id, payload, trial.job_kind.reply, (trial.iteration, trial.index, position), check)
+def _submit(trial: Trial, executor: Executor) -> None:
+    for position, job in enumerate(trial.next_jobs(executor.workers)):
+        executor.submit(job, (trial.iteration, trial.index, position))

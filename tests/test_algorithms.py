@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from algorithms.base import Evaluated
 from algorithms.cma_es import CmaEs, CmaEsParams
-from algorithms.normalizer import ObsNormalizer
-from workers.policies import LinearPolicy, MlpPolicy, NumpyPolicy, layout, num_params, unflatten
+from algorithms.common.normalizer import ObsNormalizer
+from workers.contract.kinds import Evaluated
+from workers.contract.policies import LinearPolicy, MlpPolicy, NumpyPolicy, layout, num_params, unflatten
 
 
 def fake_results(requests, rng) -> list[Evaluated]:
@@ -55,7 +55,16 @@ def test_state_dict_continues_exactly():
 def test_alive_bonus_changes_fitness_not_reported_returns():
     def alive_only(requests) -> list[Evaluated]:  # return = steps survived, as if only paid for being alive
         lengths = [1 + int(10 * abs(r.params[0])) for r in requests]
-        return [Evaluated(np.array([float(n)]), np.array([n]), 0, np.zeros(3), np.zeros(3)) for n in lengths]
+        return [
+            Evaluated(
+                returns=np.array([float(n)]),
+                lengths=np.array([n]),
+                obs_count=n,
+                obs_mean=np.zeros(3),
+                obs_m2=np.zeros(3),
+            )
+            for n in lengths
+        ]
 
     plain, shifted = (
         CmaEs(CmaEsParams(popsize=6), 4, 3, seed=0),
@@ -65,7 +74,7 @@ def test_alive_bonus_changes_fitness_not_reported_returns():
     assert [r.params.tolist() for r in requests] == [r.params.tolist() for r in shifted.ask()]
     metrics_plain, metrics_shifted = plain.tell(alive_only(requests)), shifted.tell(alive_only(requests))
     for key in ("best_return", "mean_return", "std_return"):  # reported returns are the true returns
-        assert metrics_plain[key] == metrics_shifted[key]
+        assert getattr(metrics_plain, key) == getattr(metrics_shifted, key)
     assert not np.array_equal(plain.es.mean, shifted.es.mean)  # but the search moved differently
 
 

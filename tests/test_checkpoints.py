@@ -12,10 +12,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from algorithms.base import Evaluated
 from algorithms.cma_es import CmaEs, CmaEsParams
 from orchestrator import checkpoints
 from orchestrator.rundir import latest_checkpoint
+from workers.contract.kinds import Evaluated
 
 
 def same(a, b) -> bool:
@@ -56,7 +56,11 @@ def test_cma_es_continues_from_its_state_exactly():
             requests = algo.ask()
             results = [
                 Evaluated(
-                    np.array([-float(np.sum((r.params - 1) ** 2))]), np.array([5]), 5, rng.normal(size=3), np.ones(3)
+                    returns=np.array([-float(np.sum((r.params - 1) ** 2))]),
+                    lengths=np.array([5]),
+                    obs_count=5,
+                    obs_mean=rng.normal(size=3),
+                    obs_m2=np.ones(3),
                 )
                 for r in requests
             ]

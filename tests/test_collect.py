@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from workers import protocol
 from workers.collect import state_size
-from workers.policies import MlpPolicy, num_params
-from workers.tasks import Task
-from workers.worker import JobRunner
+from workers.contract import wire
+from workers.contract.kinds import Collect, SlotState
+from workers.contract.policies import MlpPolicy, num_params
+from workers.contract.tasks import Task
+from workers.handlers import JobRunner
 
 POLICY = MlpPolicy(hidden=[16])
 
@@ -17,75 +18,71 @@ def collect_job(
     job_id: str,
     slots: list[int],
     frames: int,
-    previous: protocol.Trajectories | None = None,
+    previous: wire.Reply | None = None,
     task: str = "Hopper-v5",
     noise_seed: int = 5,
-) -> protocol.CollectJob:
+) -> wire.Job:
     t = Task(task)
-    info, n = t.info, len(slots)
+    info = t.info
     rng = np.random.default_rng(0)
-    if previous is None:
-        start = dict(
-            started=np.zeros(n, np.uint8),
-            physics=np.zeros((n, state_size(t))),
-            obs=np.zeros((n, info.obs_dim)),
-            steps=np.zeros(n, np.int64),
-            episodes=np.zeros(n, np.int64),
-            episode_returns=np.zeros(n),
-        )
-    else:
-        start = dict(
-            started=np.ones(n, np.uint8),
-            physics=previous.end_physics,
-            obs=previous.end_obs,
-            steps=previous.end_steps,
-            episodes=previous.end_episodes,
-            episode_returns=previous.end_episode_returns,
-        )
-    return protocol.CollectJob(
-        job_id=job_id,
-        task=task,
-        policy=POLICY,
-        frames=frames,
-        obs_clip=10.0,
-        reset_seed=1,
-        noise_seed=noise_seed,
-        params=rng.normal(scale=0.3, size=num_params(POLICY, info.obs_dim, info.act_dim)),
-        log_std=np.full(info.act_dim, -0.5),
-        obs_mean=np.zeros(info.obs_dim),
-        obs_std=np.ones(info.obs_dim),
-        slots=np.array(slots, dtype=np.int64),
-        **start,
+    fresh = SlotState(
+        started=False,
+        physics=np.zeros(state_size(t)),
+        obs=np.zeros(info.obs_dim),
+        steps=0,
+        episodes=0,
+        episode_return=0.0,
     )
+    starts = [fresh] * len(slots) if previous is None else [r.end for r in previous.results]
+    params = rng.normal(scale=0.3, size=num_params(POLICY, info.obs_dim, info.act_dim))
+    requests = tuple(
+        Collect(
+            slot=slot,
+            frames=frames,
+            params=params,
+            log_std=np.full(info.act_dim, -0.5),
+            obs_mean=np.zeros(info.obs_dim),
+            obs_std=np.ones(info.obs_dim),
+            obs_clip=10.0,
+            reset_seed=1,
+            noise_seed=noise_seed,
+            start=start,
+        )
+        for slot, start in zip(slots, starts)
+    )
+    return wire.Job(job_id=job_id, task=task, policy=POLICY, requests=requests)
 
 
-def assert_same(a: protocol.Trajectories, b: protocol.Trajectories) -> None:
-    for name in protocol.Trajectories.ARRAYS:
-        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+def assert_same(a, b) -> None:
+    from tests.test_protocol import assert_same as same_parts
+
+    same_parts(a.results, b.results)
 
 
 def test_trajectories_are_valid_messages_with_episode_ends_marked():
-    traj = JobRunner("here").collect(collect_job("a", [0, 1], 300))
-    decoded = protocol.decode(protocol.encode(traj), protocol.Trajectories)
-    assert_same(decoded, traj)
-    ended = traj.terminated.astype(bool) | traj.truncated.astype(bool)
-    assert ended.sum() == len(traj.episode_returns) == len(traj.final_obs) > 0  # a random Hopper falls quickly
-    assert traj.obs.shape == (2, 300, 11) and traj.actions.shape == (2, 300, 3)
-    assert (traj.end_episodes == 1 + ended.sum(axis=1)).all()
+    job = collect_job("a", [0, 1], 300)
+    reply = JobRunner("here").run(job)
+    decoded = wire.decode(wire.encode(reply), wire.Reply, Collect)
+    assert_same(decoded, reply)
+    for slot in reply.results:
+        ended = slot.terminated | slot.truncated
+        assert ended.sum() == len(slot.episode_returns) == len(slot.final_obs) > 0  # a random Hopper falls quickly
+        assert slot.obs.shape == (300, 11) and slot.actions.shape == (300, 3)
+        assert slot.end.episodes == 1 + ended.sum()
 
 
 def test_a_slot_continues_exactly_on_another_worker():
-    first = JobRunner("a").collect(collect_job("a", [0, 1], 150))
+    first = JobRunner("a").run(collect_job("a", [0, 1], 150))
     continued_here = JobRunner("a")
-    continued_here.collect(collect_job("a", [0, 1], 150))  # the same runner, its env left mid-episode
-    second_here = continued_here.collect(collect_job("b", [0, 1], 150, previous=first, noise_seed=6))
-    second_elsewhere = JobRunner("b").collect(collect_job("b", [0, 1], 150, previous=first, noise_seed=6))
+    continued_here.run(collect_job("a", [0, 1], 150))  # the same runner, its env left mid-episode
+    second_here = continued_here.run(collect_job("b", [0, 1], 150, previous=first, noise_seed=6))
+    second_elsewhere = JobRunner("b").run(collect_job("b", [0, 1], 150, previous=first, noise_seed=6))
     assert_same(second_here, second_elsewhere)
 
 
 def test_slots_do_not_depend_on_how_they_are_grouped_into_jobs():
-    together = JobRunner("a").collect(collect_job("ab", [3, 4], 200))
-    alone = JobRunner("b").collect(collect_job("b", [4], 200))
-    assert np.array_equal(together.obs[1], alone.obs[0])
-    assert np.array_equal(together.actions[1], alone.actions[0])
-    assert np.array_equal(together.end_physics[1], alone.end_physics[0])
+    together = JobRunner("a").run(collect_job("ab", [3, 4], 200)).results[1]
+    alone = JobRunner("b").run(collect_job("b", [4], 200)).results[0]
+    assert np.array_equal(together.obs, alone.obs)
+    assert np.array_equal(together.actions, alone.actions)
+    assert np.array_equal(together.end.physics, alone.end.physics)

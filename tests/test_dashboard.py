@@ -18,7 +18,7 @@ from rerun.chunk import RrdReader
 from orchestrator import scene
 from tests.conftest import FAST_SWEEP, popen_cli, read_metrics, read_summary, run_cli
 from tests.test_resume import metrics_rows, wait_for
-from workers.tasks import Task
+from workers.contract.tasks import Task
 
 SWEEP = {
     **FAST_SWEEP,
@@ -96,6 +96,25 @@ def test_a_run_records_curves_per_trial_and_configuration_and_the_motion_of_its_
     assert sorted(text[0].split(":")[0] for text in logs) == sorted(
         f"{t} iteration {i}" for t in trials for i in (3, 6)
     )
+
+
+def test_every_internal_an_algorithm_declares_is_plotted_once_per_iteration(tmp_path):
+    """PPO's losses, KL, clip fraction and explained variance, and its eval_return with the returns."""
+    from tests.test_resume import PPO
+
+    sweep = {**PPO, "budget": {"iterations": 4}, "params": {**PPO["params"], "eval_every": 2}}
+    path = tmp_path / "ppo.yaml"
+    path.write_text(yaml.safe_dump(sweep))
+    result = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "run"))
+    assert result.returncode == 0, result.stdout + result.stderr
+    curves = Recording(tmp_path / "run" / "dashboard" / "curves-0.rrd")
+    internals = curves.columns["/trials/internals/c0-s0:Scalars:scalars"]
+    assert curves.columns["/trials/internals/c0-s0:iteration"] == [1, 2, 3, 4]
+    rows = read_metrics(tmp_path / "run")["c0-s0"]
+    declared = ["policy_loss", "value_loss", "entropy_loss", "approx_kl", "clip_fraction", "explained_variance"]
+    assert internals == [[pytest.approx(row[key]) for key in declared] for row in rows]
+    returns = curves.columns["/trials/returns/c0-s0:Scalars:scalars"]
+    assert [r[2] for r in returns[1::2]] == [pytest.approx(row["eval_return"]) for row in rows[1::2]]
 
 
 def test_motion_does_not_change_a_trial_s_numbers(tmp_path):

@@ -14,8 +14,8 @@ from orchestrator.sweep import CheckpointSpec
 from orchestrator.trials import Trial, run_trials
 from tests.conftest import read_metrics, read_summary, run_cli
 from tests.test_collect import collect_job
-from workers import protocol, session
-from workers.worker import JobRunner
+from workers.contract import keys, wire
+from workers.handlers import JobRunner
 
 PPO_SWEEP = {
     "name": "ppo",
@@ -73,17 +73,19 @@ def test_same_ppo_numbers_with_one_and_with_two_workers(tmp_path):
 
 def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
     """A peer posing as a worker returns trajectories whose episode ends do not add up."""
-    good = JobRunner("here").collect(collect_job("x", [0], 64, task="InvertedPendulum-v5"))
-    forged = protocol.encode(good.model_copy(update={"final_at": good.final_at[:0], "final_obs": good.final_obs[:0]}))
+    good = JobRunner("here").run(collect_job("x", [0], 64, task="InvertedPendulum-v5"))
+    [slot] = good.results
+    lying = slot.model_copy(update={"final_steps": slot.final_steps[:0], "final_obs": slot.final_obs[:0]})
+    forged = wire.encode(good.model_copy(update={"results": (lying,)}))
     endpoint = _free_loopback_endpoint()
-    coordinator = zenoh.open(session.config("peer", listen=[endpoint]))
-    impostor = zenoh.open(session.config("client", connect=[endpoint]))
+    coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
+    impostor = zenoh.open(keys.config("client", connect=[endpoint]))
 
     def answer(query: zenoh.Query) -> None:
         query.reply(query.key_expr, forged)
 
-    queryable = impostor.declare_queryable(session.job_key("impostor"), answer)
-    token = impostor.liveliness().declare_token(session.worker_token("impostor"))
+    queryable = impostor.declare_queryable(keys.job_key("impostor"), answer)
+    token = impostor.liveliness().declare_token(keys.worker_token("impostor"))
     path = write(tmp_path, budget={"iterations": 2}, params={"frames_per_batch": 128, "num_envs": 2})
     trial = Trial(sweep.load(path).trials[0], 0)
     rundir = RunDir.create(tmp_path / "run", {})
@@ -96,6 +98,27 @@ def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
         impostor.close()
         coordinator.close()
     [row] = read_summary(tmp_path / "run")
-    assert row["status"] == "failed" and "rejected reply" in row["reason"] and "final_at" in row["reason"]
+    assert row["status"] == "failed" and "rejected reply" in row["reason"] and "final_steps" in row["reason"]
     assert row["iterations"] == 0 and trial.algorithm.iteration == 0
     assert (tmp_path / "run" / "trials" / row["id"] / "metrics.jsonl").read_text() == ""
+
+
+def test_evaluation_iterations_mix_kinds_report_eval_return_and_change_nothing_else(tmp_path):
+    base = {"budget": {"iterations": 4}, "params": {"frames_per_batch": 256, "num_envs": 2, "epochs": 2}}
+    evaluated = {**base, "params": {**base["params"], "eval_every": 2, "eval_episodes": 3}}
+    runs = {"plain": ("2", base), "eval-1": ("1", evaluated), "eval-2": ("2", evaluated)}
+    for name, (workers, changes) in runs.items():
+        path = write(tmp_path, **changes)
+        result = run_cli("run", str(path), "--workers", workers, "--run-dir", str(tmp_path / name))
+        assert result.returncode == 0, result.stdout + result.stderr
+    drop = ("update_fps",)
+    rows = {
+        name: [{k: v for k, v in r.items() if k not in drop} for r in read_metrics(tmp_path / name)["c0-s0"]]
+        for name in runs
+    }
+    assert rows["eval-1"] == rows["eval-2"]  # mixed iterations, the same with 1 and 2 workers
+    assert [r["eval_return"] is not None for r in rows["eval-1"]] == [False, True, False, True]
+    assert all(r["eval_return"] > 0 for r in rows["eval-1"][1::2])
+    assert [r["eval_return"] for r in rows["plain"]] == [None] * 4
+    # Evaluation episodes are extra: the learning itself is the same with and without them.
+    assert [{**r, "eval_return": None} for r in rows["eval-1"]] == rows["plain"]

@@ -3,8 +3,11 @@ stopped; extend finished runs; one coordinator per run directory; no orphan work
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -21,7 +24,7 @@ from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.trials import Trial, run_trials
 from tests.conftest import FAST_SWEEP, ROOT, popen_cli, read_metrics, read_summary, run_cli
-from workers import session
+from workers.contract import keys
 
 # PPO's throughput fields differ between any two runs; everything else must not.
 THROUGHPUT = ("update_fps",)
@@ -289,14 +292,14 @@ def test_a_job_that_crashes_every_worker_it_reaches_fails_its_trial(sweep_file, 
     """Peers that die whenever they get a job, respawned as soon as they die: the job runs out of
     attempts instead of looping."""
     endpoint = _free_loopback_endpoint()
-    coordinator = zenoh.open(session.config("peer", listen=[endpoint]))
+    coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
     crasher = (
         "import os, time, zenoh\n"
-        "from workers import session\n"
-        f"s = zenoh.open(session.config('client', connect=['{endpoint}']))\n"
+        "from workers.contract import keys\n"
+        f"s = zenoh.open(keys.config('client', connect=['{endpoint}']))\n"
         "name, parent = f'crasher{os.getpid()}', os.getppid()\n"
-        "q = s.declare_queryable(session.job_key(name), lambda query: os._exit(3))\n"
-        "t = s.liveliness().declare_token(session.worker_token(name))\n"
+        "q = s.declare_queryable(keys.job_key(name), lambda query: os._exit(3))\n"
+        "t = s.liveliness().declare_token(keys.worker_token(name))\n"
         "while os.getppid() == parent:\n"
         "    time.sleep(0.1)\n"
     )
@@ -325,11 +328,11 @@ def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_s
     assert reference.returncode == 0, reference.stdout + reference.stderr
 
     endpoint = _free_loopback_endpoint()
-    coordinator = zenoh.open(session.config("peer", listen=[endpoint]))
-    hanger = zenoh.open(session.config("client", connect=[endpoint]))
+    coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
+    hanger = zenoh.open(keys.config("client", connect=[endpoint]))
     held = []  # queries kept open, never answered
-    queryable = hanger.declare_queryable(session.job_key("hanger"), held.append)
-    token = hanger.liveliness().declare_token(session.worker_token("hanger"))
+    queryable = hanger.declare_queryable(keys.job_key("hanger"), held.append)
+    token = hanger.liveliness().declare_token(keys.worker_token("hanger"))
     procs = local_workers.spawn(1, endpoint, wait_s=30)
     scheduler = Scheduler(coordinator, job_timeout_s=2.0)
     while scheduler.workers < 2:
@@ -348,3 +351,53 @@ def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_s
     assert held, "the hanging peer got no job"
     assert read_metrics(tmp_path / "run") == read_metrics(tmp_path / "reference")
     assert read_summary(tmp_path / "run") == read_summary(tmp_path / "reference")
+
+
+DATA = Path(__file__).parent / "data" / "v1"
+
+
+@pytest.mark.parametrize("name, iterations", [("cma", 6), ("ppo", 3)])
+def test_a_run_directory_of_the_previous_release_resumes_and_continues_exactly(tmp_path, name, iterations):
+    """Written before the algorithm seam (checkpoint format 1): it loads, and its extension equals
+    the longer run of the previous release."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(DATA / f"{name}-run", run_dir)
+    result = run_cli("resume", str(run_dir), "-o", f"budget.iterations={iterations}", "--in-process")
+    assert result.returncode == 0, result.stdout + result.stderr
+    drop = ("elapsed_s", "wall_time", "update_fps", "eval_return")
+    expected = [json.loads(line) for line in (DATA / f"{name}-{iterations}-iterations.jsonl").read_text().splitlines()]
+    got = [json.loads(line) for line in (run_dir / "trials" / "c0-s0" / "metrics.jsonl").read_text().splitlines()]
+    assert [{k: v for k, v in r.items() if k not in drop} for r in got] == [
+        {k: v for k, v in r.items() if k not in drop} for r in expected
+    ]
+
+
+def test_a_checkpoint_of_another_format_version_is_refused_naming_it(tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(DATA / "cma-run", run_dir)
+    newest = run_dir / "trials" / "c0-s0" / "checkpoints" / "00000004.ckpt"
+    data = bytearray(newest.read_bytes())
+    data[8:10] = struct.pack("<H", 7)
+    newest.write_bytes(bytes(data))
+    before = (run_dir / "trials" / "c0-s0" / "metrics.jsonl").read_bytes()
+    result = run_cli("resume", str(run_dir), "--in-process")
+    message = " ".join(result.stdout.split())
+    assert result.returncode == 2 and "checkpoint format version 7; this choreograph reads 1" in message, message
+    assert (run_dir / "trials" / "c0-s0" / "metrics.jsonl").read_bytes() == before
+
+
+def test_an_algorithm_that_says_why_ends_its_trial_early_and_status_shows_why(sweep_file, tmp_path):
+    """CMA-ES ends where pycma's own termination criteria say so (here: all candidates balance the
+    pendulum for the whole episode, so the fitness is flat)."""
+    run_dir = tmp_path / "run"
+    path = sweep_file(seeds=[0], budget={"iterations": 40}, dashboard={"motion_every": 0})
+    result = run_cli("run", str(path), "--in-process", "--run-dir", str(run_dir))
+    assert result.returncode == 0, result.stdout + result.stderr
+    [row] = read_summary(run_dir)
+    assert row["status"] == "stopped" and row["reason"] == "pycma: tolflatfitness=1", row
+    assert row["iterations"] == metrics_rows(run_dir) < 40 and row["checkpoint"] == row["iterations"]
+    status = run_cli("status", str(run_dir))
+    assert "stopped: pycma: tolflatfitness=1" in status.stdout, status.stdout
+    again = run_cli("resume", str(run_dir), "-o", "budget.iterations=50", "--in-process")
+    assert again.returncode == 0 and "resuming 0 of 1 trials" in again.stdout, again.stdout
+    assert read_summary(run_dir) == [row]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from algorithms.cma_es import CmaEs
 from orchestrator import local_workers, sweep
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
@@ -19,7 +20,7 @@ from orchestrator.scheduler import Scheduler
 from orchestrator.sweep import CheckpointSpec
 from orchestrator.trials import Trial, run_trials
 from tests.conftest import popen_cli, read_metrics, read_summary, run_cli
-from workers import session
+from workers.contract import keys
 
 
 def test_a_sweep_learns_and_leaves_a_complete_run_directory(sweep_file, tmp_path):
@@ -36,8 +37,10 @@ def test_a_sweep_learns_and_leaves_a_complete_run_directory(sweep_file, tmp_path
     metrics = read_metrics(run_dir, drop_clock=False)
     for row in summary:
         rows = metrics[row["id"]]
-        assert row["status"] == "finished" and row["iterations"] == len(rows) == 15
-        assert row["episodes"] == rows[-1]["episodes"] == 15 * 16
+        # pycma stops a trial early once every candidate balances the pendulum (flat fitness)
+        stopped = row["status"] == "stopped" and row["reason"].startswith("pycma: ")
+        assert (row["status"] == "finished" or stopped) and row["iterations"] == len(rows) <= 15
+        assert row["episodes"] == rows[-1]["episodes"] == len(rows) * 16
         assert set(rows[0]) == {
             "iteration",
             "episodes",
@@ -125,9 +128,9 @@ def test_a_job_failing_inside_a_worker_fails_its_trial_only(sweep_file, tmp_path
     trials = [Trial(spec, i) for i, spec in enumerate(sweep.load(sweep_file(seeds=[0, 1])).trials)]
     broken = trials[0]
     # A parameter vector the worker cannot map onto the task's policy: the rollout itself fails.
-    broken.algorithm = type(broken.algorithm)(broken.spec.params, 7, broken.info.obs_dim, 0)
+    broken.algorithm = CmaEs(broken.spec.params, 7, broken.info.obs_dim, 0)
     endpoint = _free_loopback_endpoint()
-    zsession = zenoh.open(session.config("peer", listen=[endpoint]))
+    zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
     procs = local_workers.spawn(1, endpoint, wait_s=30)
     rundir = RunDir.create(tmp_path / "run", {})
     try:

@@ -10,13 +10,12 @@ sampled around the policy's mean with noise from (noise_seed, slot).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 
-from workers.policies import NumpyPolicy
-from workers.tasks import Task
+from workers.contract.kinds import Collected, SlotState
+from workers.contract.policies import NumpyPolicy
+from workers.contract.tasks import Task
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -29,30 +28,6 @@ def episode_seed(reset_seed: int, slot: int, episode: int) -> int:
     return int(np.random.SeedSequence([reset_seed, slot, episode]).generate_state(1)[0])
 
 
-@dataclass
-class SlotState:
-    started: bool  # False: the slot has not run yet and begins with a reset
-    physics: np.ndarray  # (state_size,) MuJoCo integration state
-    obs: np.ndarray  # (obs_dim,) the observation the next action answers
-    steps: int  # steps into the current episode
-    episode: int  # episodes this slot has started
-    episode_return: float
-
-
-@dataclass
-class SlotTrajectory:
-    obs: np.ndarray  # (T, obs_dim) observation before each action
-    actions: np.ndarray  # (T, act_dim) sampled, before clipping to the action bounds
-    rewards: np.ndarray  # (T,)
-    terminated: np.ndarray  # (T,) uint8
-    truncated: np.ndarray  # (T,) uint8: the time limit ended the episode
-    final_obs: np.ndarray  # (K, obs_dim) observation after each step that ended an episode
-    final_steps: np.ndarray  # (K,) the steps t at which they happened
-    episode_returns: np.ndarray  # (E,) episodes completed in this stretch
-    episode_lengths: np.ndarray  # (E,)
-    end: SlotState
-
-
 def run_slot(
     task: Task,
     policy: NumpyPolicy,
@@ -62,11 +37,11 @@ def run_slot(
     frames: int,
     reset_seed: int,
     noise_seed: int,
-) -> SlotTrajectory:
+) -> Collected:
     env, info = task.env, task.info
     rng = np.random.default_rng([noise_seed, slot])
     std = np.exp(log_std)
-    episode, steps, episode_return = start.episode, start.steps, start.episode_return
+    episode, steps, episode_return = start.episodes, start.steps, start.episode_return
     if start.started:
         mujoco.mj_setState(env.model, env.data, start.physics, STATE_SPEC)
         obs = start.obs
@@ -76,8 +51,8 @@ def run_slot(
     obs_buf = np.empty((frames, info.obs_dim))
     act_buf = np.empty((frames, info.act_dim))
     rewards = np.empty(frames)
-    terminated = np.zeros(frames, dtype=np.uint8)
-    truncated = np.zeros(frames, dtype=np.uint8)
+    terminated = np.zeros(frames, dtype=bool)
+    truncated = np.zeros(frames, dtype=bool)
     finals, final_steps, returns, lengths = [], [], [], []
     for t in range(frames):
         action = policy(obs) + std * rng.standard_normal(info.act_dim)
@@ -85,7 +60,7 @@ def run_slot(
         obs, reward, term, _, _ = env.step(np.clip(action, info.act_low, info.act_high))
         rewards[t] = reward
         steps += 1
-        episode_return += reward
+        episode_return += float(reward)
         if term or steps >= info.max_episode_steps:
             terminated[t], truncated[t] = term, not term
             finals.append(obs)
@@ -96,7 +71,7 @@ def run_slot(
             episode, steps, episode_return = episode + 1, 0, 0.0
     physics = np.empty(state_size(task))
     mujoco.mj_getState(env.model, env.data, physics, STATE_SPEC)
-    return SlotTrajectory(
+    return Collected(
         obs=obs_buf,
         actions=act_buf,
         rewards=rewards,
@@ -106,5 +81,12 @@ def run_slot(
         final_steps=np.array(final_steps, dtype=np.int64),
         episode_returns=np.array(returns),
         episode_lengths=np.array(lengths, dtype=np.int64),
-        end=SlotState(True, physics, np.array(obs, dtype=np.float64), steps, episode, episode_return),
+        end=SlotState(
+            started=True,
+            physics=physics,
+            obs=np.array(obs, dtype=np.float64),
+            steps=steps,
+            episodes=episode,
+            episode_return=float(episode_return),
+        ),
     )

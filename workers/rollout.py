@@ -2,25 +2,19 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from workers.policies import NumpyPolicy
-from workers.tasks import Task
-
-
-@dataclass
-class Evaluation:
-    returns: np.ndarray  # (episodes,) float64
-    lengths: np.ndarray  # (episodes,) int64
-    obs_count: int  # observations the policy saw, over all episodes
-    obs_mean: np.ndarray  # (obs_dim,)
-    obs_m2: np.ndarray  # (obs_dim,) sum of squared deviations from obs_mean
+from workers.contract.kinds import Evaluated
+from workers.contract.policies import NumpyPolicy
+from workers.contract.tasks import Task
 
 
 def run_episode(
-    task: Task, policy: NumpyPolicy, seed: int, obs_buffer: np.ndarray, poses: tuple[np.ndarray, np.ndarray] = ()
+    task: Task,
+    policy: NumpyPolicy,
+    seed: int,
+    obs_buffer: np.ndarray,
+    poses: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[float, int]:
     """One episode from `reset(seed=seed)` to termination or the time limit.
 
@@ -30,13 +24,13 @@ def run_episode(
     env = task.env
     obs, _ = env.reset(seed=int(seed))
     total, max_steps = 0.0, task.info.max_episode_steps
-    if poses:
+    if poses is not None:
         poses[0][0], poses[1][0] = env.data.xpos, env.data.xquat
     for t in range(max_steps):
         obs_buffer[t] = obs
         obs, reward, terminated, _, _ = env.step(policy(obs))
-        total += reward
-        if poses:
+        total += float(reward)
+        if poses is not None:
             poses[0][t + 1], poses[1][t + 1] = env.data.xpos, env.data.xquat
         if terminated:
             return total, t + 1
@@ -51,7 +45,7 @@ def record_episode(task: Task, policy: NumpyPolicy, seed: int) -> tuple[float, n
     return total, xpos[: length + 1], xquat[: length + 1]
 
 
-def evaluate(task: Task, policy: NumpyPolicy, seeds: np.ndarray) -> Evaluation:
+def evaluate(task: Task, policy: NumpyPolicy, seeds: np.ndarray) -> Evaluated:
     """One episode per seed, in order."""
     max_steps, obs_dim = task.info.max_episode_steps, task.info.obs_dim
     returns = np.zeros(len(seeds))
@@ -63,4 +57,6 @@ def evaluate(task: Task, policy: NumpyPolicy, seeds: np.ndarray) -> Evaluation:
         used += lengths[i]
     seen = observations[:used]
     mean = seen.mean(axis=0)
-    return Evaluation(returns, lengths, used, mean, ((seen - mean) ** 2).sum(axis=0))
+    return Evaluated(
+        returns=returns, lengths=lengths, obs_count=int(used), obs_mean=mean, obs_m2=((seen - mean) ** 2).sum(axis=0)
+    )

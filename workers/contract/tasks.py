@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache, lru_cache
+from typing import cast
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 
 @lru_cache(maxsize=1)
@@ -44,10 +46,12 @@ class Task:
         if task_id not in task_ids():
             raise ValueError(f"unknown task {task_id!r}")
         wrapped = gym.make(task_id)
-        self.env = wrapped.unwrapped
-        box = self.env.action_space
+        self.task_id = task_id
+        self.env = cast(MujocoEnv, wrapped.unwrapped)
+        box = cast(gym.spaces.Box, self.env.action_space)
+        assert wrapped.spec is not None and wrapped.spec.max_episode_steps is not None
         self.info = TaskInfo(
-            obs_dim=int(np.prod(self.env.observation_space.shape)),
+            obs_dim=int(np.prod(self.env.observation_space.shape or ())),
             act_dim=int(np.prod(box.shape)),
             act_low=np.asarray(box.low, dtype=np.float64),
             act_high=np.asarray(box.high, dtype=np.float64),

@@ -1,9 +1,10 @@
-"""Zenoh session settings and key expressions shared by the coordinator and its workers."""
+"""Zenoh key expressions and session settings: where the coordinator and its workers meet."""
 
 from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 
 import zenoh
 
@@ -34,7 +35,7 @@ def check_endpoint(endpoint: str) -> str:
     return endpoint
 
 
-def config(mode: str, *, listen: list[str] = (), connect: list[str] = ()) -> zenoh.Config:
+def config(mode: str, *, listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")

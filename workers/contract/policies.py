@@ -47,6 +47,15 @@ def num_params(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int) -> in
     return sum(int(np.prod(shape)) for _, shape in layout(spec, obs_dim, act_dim))
 
 
+def pack(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int, arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """The flat vector of named arrays, checked against the layout (the inverse of `unflatten`)."""
+    expected = layout(spec, obs_dim, act_dim)
+    got = [(name, tuple(np.shape(array))) for name, array in arrays.items()]
+    if got != expected:
+        raise ValueError(f"policy arrays {got} do not follow the layout {expected}")
+    return np.concatenate([np.asarray(array, dtype=np.float64).ravel() for array in arrays.values()])
+
+
 def unflatten(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int, theta: np.ndarray) -> dict[str, np.ndarray]:
     """Split a flat vector into contiguous named arrays (contiguity keeps BLAS on one code path)."""
     arrays, start = {}, 0

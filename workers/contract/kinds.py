@@ -1,0 +1,243 @@
+"""The kinds of request an algorithm can make of workers, and their results: each defined once, and
+used as it is by the algorithm that asks, the wire (`wire.encode` derives the encoding from these
+declarations) and the worker handler that answers (`workers/handlers.py`).
+
+Every request runs on the job's task and policy spec. Observations are normalized by
+(obs_mean, obs_std) and, where obs_clip > 0, clipped to +-obs_clip.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from workers.contract.wire import (
+    BoolVector,
+    IntVector,
+    Matrix,
+    Part,
+    Request,
+    Result,
+    Tensor3,
+    Vector,
+    all_finite,
+    check_policy,
+)
+
+Seed = Field(ge=0, lt=2**63)
+
+
+class Evaluated(Result):
+    """Episode returns and lengths, and statistics of the observations the policy saw."""
+
+    returns: Vector
+    lengths: IntVector
+    obs_count: int = Field(ge=0)
+    obs_mean: Vector
+    obs_m2: Vector  # sums of squared deviations from obs_mean
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Evaluated:
+        if self.lengths.shape != self.returns.shape or self.obs_m2.shape != self.obs_mean.shape:
+            raise ValueError("returns and lengths, obs_mean and obs_m2 must match in shape")
+        if (self.lengths < 1).any() or self.obs_count != int(self.lengths.sum()):
+            raise ValueError("episode lengths must be positive and sum to obs_count")
+        if not all_finite(self.returns, self.obs_mean, self.obs_m2) or (self.obs_m2 < 0).any():
+            raise ValueError("returns and observation statistics must be finite, obs_m2 non-negative")
+        return self
+
+
+class Evaluate(Request):
+    """Act on the policy's mean (no exploration noise) for one episode from `reset(seed)` per seed."""
+
+    KIND: ClassVar[str] = "evaluate"
+    RESULT: ClassVar[type[Result]] = Evaluated
+    SHARED: ClassVar[tuple[str, ...]] = ("obs_mean", "obs_std", "obs_clip")
+    params: Vector
+    obs_mean: Vector
+    obs_std: Vector
+    obs_clip: float = Field(0.0, ge=0)
+    seeds: IntVector
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Evaluate:
+        if self.seeds.shape[0] == 0 or (self.seeds < 0).any():
+            raise ValueError("at least one non-negative episode seed")
+        check_policy(self.params, self.obs_mean, self.obs_std)
+        return self
+
+    def answered_by(self, result: Result) -> str | None:
+        assert isinstance(result, Evaluated)
+        if result.returns.shape != self.seeds.shape:
+            return f"{result.returns.shape[0]} episodes, not {len(self.seeds)}"
+        return None
+
+
+class SlotState(Part):
+    """Where an environment slot stands between collection jobs, so that any worker continues it."""
+
+    started: bool  # False: the slot has not run yet and begins with a reset
+    physics: Vector  # MuJoCo's integration state; empty before the slot first runs
+    obs: Vector  # the observation the next action answers
+    steps: int = Field(ge=0)  # into the current episode
+    episodes: int = Field(ge=0)  # started in this slot
+    episode_return: float
+
+    @model_validator(mode="after")
+    def _finite(self) -> SlotState:
+        if not all_finite(self.physics, self.obs, np.array(self.episode_return)):
+            raise ValueError("a slot's state must be finite")
+        return self
+
+
+class Collected(Result):
+    """What a slot collected, and where it now stands."""
+
+    obs: Matrix  # (T, obs_dim) raw observation before each action
+    actions: Matrix  # (T, act_dim) sampled actions, before clipping to the action bounds
+    rewards: Vector
+    terminated: BoolVector
+    truncated: BoolVector  # the time limit ended the episode
+    final_obs: Matrix  # (K, obs_dim) the observation after each step that ended an episode
+    final_steps: IntVector  # (K,) the steps at which they happened
+    episode_returns: Vector  # of the episodes completed in this stretch
+    episode_lengths: IntVector
+    end: SlotState
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Collected:
+        frames, obs_dim = self.obs.shape
+        if self.actions.shape[0] != frames or any(a.shape != (frames,) for a in self._per_step()):
+            raise ValueError("obs, actions, rewards, terminated and truncated need one row per step")
+        if (self.terminated & self.truncated).any():
+            raise ValueError("a step is terminated or truncated, not both")
+        if not np.array_equal(self.final_steps, np.flatnonzero(self.terminated | self.truncated)):
+            raise ValueError("final_steps must list exactly the steps that ended an episode, in order")
+        if self.final_obs.shape != (len(self.final_steps), obs_dim) or self.end.obs.shape != (obs_dim,):
+            raise ValueError(f"final_obs must be ({len(self.final_steps)}, {obs_dim}), end.obs ({obs_dim},)")
+        if self.episode_lengths.shape != self.episode_returns.shape or (self.episode_lengths < 1).any():
+            raise ValueError("episode_returns and episode_lengths must match, lengths positive")
+        if not all_finite(self.obs, self.actions, self.rewards, self.final_obs, self.episode_returns):
+            raise ValueError("trajectories must be finite")
+        return self
+
+    def _per_step(self) -> tuple[np.ndarray, ...]:
+        return self.rewards, self.terminated, self.truncated
+
+
+class Collect(Request):
+    """Continue slot `slot` for `frames` steps of the Gaussian policy N(mean(obs), exp(log_std)): a
+    new episode resets from a seed of (reset_seed, slot, episode), action noise comes from
+    (noise_seed, slot)."""
+
+    KIND: ClassVar[str] = "collect"
+    RESULT: ClassVar[type[Result]] = Collected
+    SHARED: ClassVar[tuple[str, ...]] = (
+        "frames",
+        "params",
+        "log_std",
+        "obs_mean",
+        "obs_std",
+        "obs_clip",
+        "reset_seed",
+        "noise_seed",
+    )
+    slot: int = Field(ge=0)
+    frames: int = Field(ge=1, le=100_000)
+    params: Vector
+    log_std: Vector
+    obs_mean: Vector
+    obs_std: Vector
+    obs_clip: float = Field(gt=0)
+    reset_seed: int = Seed
+    noise_seed: int = Seed
+    start: SlotState
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Collect:
+        check_policy(self.params, self.obs_mean, self.obs_std)
+        if not all_finite(self.log_std) or self.start.obs.shape != self.obs_mean.shape:
+            raise ValueError("log_std must be finite, the slot's obs the normalizer's size")
+        if self.frames * max(self.obs_mean.shape[0], 1) > 2**25:
+            raise ValueError("the request would collect more than 2**25 observation values")
+        return self
+
+    def answered_by(self, result: Result) -> str | None:
+        assert isinstance(result, Collected)
+        return None if result.obs.shape[0] == self.frames else f"{result.obs.shape[0]} steps, not {self.frames}"
+
+
+class Recorded(Result):
+    """An episode's body poses (MuJoCo's xpos, and xquat as w x y z) per frame, the reset first."""
+
+    episode_return: float
+    frame_dt: float = Field(gt=0)
+    xpos: Tensor3
+    xquat: Tensor3
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Recorded:
+        frames, bodies, three = self.xpos.shape
+        if frames < 1 or three != 3 or self.xquat.shape != (frames, bodies, 4):
+            raise ValueError(f"xpos {self.xpos.shape} and xquat {self.xquat.shape} must be (frames, bodies, 3 and 4)")
+        if not all_finite(self.xpos, self.xquat, np.array(self.episode_return)):
+            raise ValueError("poses and the return must be finite")
+        return self
+
+
+class Record(Request):
+    """Record one episode of the policy acting on its mean, from `reset(seed)`, for the dashboard."""
+
+    KIND: ClassVar[str] = "record"
+    RESULT: ClassVar[type[Result]] = Recorded
+    params: Vector
+    obs_mean: Vector
+    obs_std: Vector
+    obs_clip: float = Field(0.0, ge=0)
+    seed: int = Field(ge=0, lt=2**31)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Record:
+        check_policy(self.params, self.obs_mean, self.obs_std)
+        return self
+
+
+class Antithetic(Result):
+    """The episodes of params + noise * delta and of params - noise * delta."""
+
+    plus: Evaluated
+    minus: Evaluated
+
+
+class Perturb(Request):
+    """ARS's antithetic pair: evaluate params +- noise * delta on the episodes seeded by `seeds`,
+    where delta ~ N(0, I) is drawn from `direction_seed` (`direction()`), as ARS's shared noise
+    table would give it: a job carries a seed per direction, never a vector."""
+
+    KIND: ClassVar[str] = "perturb"
+    RESULT: ClassVar[type[Result]] = Antithetic
+    SHARED: ClassVar[tuple[str, ...]] = ("params", "obs_mean", "obs_std", "noise", "seeds")
+    params: Vector
+    obs_mean: Vector
+    obs_std: Vector
+    noise: float = Field(gt=0)
+    seeds: IntVector
+    direction_seed: int = Seed
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Perturb:
+        if self.seeds.shape[0] == 0 or (self.seeds < 0).any():
+            raise ValueError("at least one non-negative episode seed")
+        check_policy(self.params, self.obs_mean, self.obs_std)
+        return self
+
+    def direction(self) -> np.ndarray:
+        return np.random.default_rng(self.direction_seed).standard_normal(self.params.shape[0])
+
+    def answered_by(self, result: Result) -> str | None:
+        assert isinstance(result, Antithetic)
+        if result.plus.returns.shape != self.seeds.shape or result.minus.returns.shape != self.seeds.shape:
+            return f"not {len(self.seeds)} episodes each way"
+        return None

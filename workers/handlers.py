@@ -1,0 +1,132 @@
+"""What a worker does with each kind of request: one handler per kind, registered with `@handles`.
+
+A handler gets the job's task (an environment kept between jobs), its policy spec and the job's
+requests, and returns one result per request, in order. `JobRunner.handle` turns a job's bytes into
+its reply's bytes and never raises: a bad job or a failure inside a handler becomes a JobError.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import numpy as np
+
+from workers.collect import run_slot, state_size
+from workers.contract import wire
+from workers.contract.kinds import Antithetic, Collect, Collected, Evaluate, Evaluated, Perturb, Record, Recorded
+from workers.contract.policies import NumpyPolicy, PolicySpec, num_params, unflatten
+from workers.contract.tasks import Task
+from workers.rollout import evaluate, record_episode
+
+R = TypeVar("R", bound=wire.Request)
+Handler = Callable[[Task, PolicySpec, Sequence[Any]], list[wire.Result]]
+HANDLERS: dict[type[wire.Request], Handler] = {}
+
+
+def handles(kind: type[R]) -> Callable[[Callable[[Task, PolicySpec, Sequence[R]], list[Any]]], Handler]:
+    def register(handler: Callable[[Task, PolicySpec, Sequence[R]], list[Any]]) -> Handler:
+        HANDLERS[kind] = handler
+        return handler
+
+    return register
+
+
+def mean_policy(
+    task: Task, spec: PolicySpec, params: np.ndarray, obs_mean: np.ndarray, obs_std: np.ndarray, obs_clip: float
+) -> NumpyPolicy:
+    """The policy acting on its mean, its actions clipped to the task's bounds; after checking that
+    its arrays fit the task."""
+    check_fits(task, spec, params, obs_mean)
+    info = task.info
+    arrays = unflatten(spec, info.obs_dim, info.act_dim, params)
+    return NumpyPolicy(arrays, obs_mean, obs_std, info.act_low, info.act_high, obs_clip=obs_clip or None)
+
+
+def check_fits(task: Task, spec: PolicySpec, params: np.ndarray, obs_mean: np.ndarray) -> None:
+    info = task.info
+    expected = num_params(spec, info.obs_dim, info.act_dim)
+    if params.shape != (expected,) or obs_mean.shape != (info.obs_dim,):
+        raise ValueError(
+            f"{task.task_id} with a {spec.type} policy needs {expected} parameters and "
+            f"{info.obs_dim} normalizer entries, got {params.shape[0]} and {obs_mean.shape[0]}"
+        )
+
+
+@handles(Evaluate)
+def _evaluate(task: Task, spec: PolicySpec, requests: Sequence[Evaluate]) -> list[Evaluated]:
+    return [
+        evaluate(task, mean_policy(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seeds) for r in requests
+    ]
+
+
+@handles(Collect)
+def _collect(task: Task, spec: PolicySpec, requests: Sequence[Collect]) -> list[Collected]:
+    first = requests[0]  # the policy is shared by the job's requests
+    info = task.info
+    check_fits(task, spec, first.params, first.obs_mean)
+    if first.log_std.shape != (info.act_dim,):
+        raise ValueError(f"{task.task_id} needs {info.act_dim} log_std entries")
+    if any(r.start.started and r.start.physics.shape != (state_size(task),) for r in requests):
+        raise ValueError(f"{task.task_id} needs {state_size(task)}-long physics states")
+    arrays = unflatten(spec, info.obs_dim, info.act_dim, first.params)
+    policy = NumpyPolicy(arrays, first.obs_mean, first.obs_std, obs_clip=first.obs_clip)
+    return [
+        run_slot(task, policy, r.log_std, r.start, r.slot, r.frames, r.reset_seed, r.noise_seed) for r in requests
+    ]
+
+
+@handles(Record)
+def _record(task: Task, spec: PolicySpec, requests: Sequence[Record]) -> list[Recorded]:
+    out = []
+    for r in requests:
+        episode_return, xpos, xquat = record_episode(
+            task, mean_policy(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seed
+        )
+        out.append(Recorded(episode_return=float(episode_return), frame_dt=task.info.frame_dt, xpos=xpos, xquat=xquat))
+    return out
+
+
+@handles(Perturb)
+def _perturb(task: Task, spec: PolicySpec, requests: Sequence[Perturb]) -> list[Antithetic]:
+    out = []
+    for r in requests:
+        step = r.noise * r.direction()
+        plus, minus = (
+            evaluate(task, mean_policy(task, spec, r.params + sign * step, r.obs_mean, r.obs_std, 0.0), r.seeds)
+            for sign in (1.0, -1.0)
+        )
+        out.append(Antithetic(plus=plus, minus=minus))
+    return out
+
+
+class JobRunner:
+    """Runs jobs; keeps one environment per task between jobs."""
+
+    def __init__(self, worker_id: str):
+        self.worker_id = worker_id
+        self._tasks: dict[str, Task] = {}
+
+    def run(self, job: wire.Job) -> wire.Reply:
+        started = time.perf_counter()
+        if job.task not in self._tasks:
+            self._tasks[job.task] = Task(job.task)
+        results = HANDLERS[job.kind](self._tasks[job.task], job.policy, job.requests)
+        return wire.Reply(
+            job_id=job.job_id, worker=self.worker_id, seconds=time.perf_counter() - started, results=tuple(results)
+        )
+
+    def handle(self, payload: bytes) -> tuple[bool, bytes]:
+        """(ok, encoded reply) for one job's bytes; never raises."""
+        job_id = "?"
+        try:
+            job = wire.decode(payload, wire.Job)
+            job_id = job.job_id
+            return True, wire.encode(self.run(job))
+        except wire.ProtocolError as exc:
+            reason = f"rejected message: {exc}"
+        except Exception as exc:  # a failure inside the job goes back to the coordinator, not down
+            reason = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
+        return False, wire.encode(wire.JobError(job_id=job_id, reason=reason[-4000:]))
