@@ -27,21 +27,29 @@ THRESHOLDS = {"Swimmer-v5": 325.0, "Hopper-v5": 3000.0}
 
 def read_run(run_dir: Path) -> dict:
     sweep = yaml.safe_load((run_dir / "sweep.yaml").read_text())
+    statuses = {row["id"]: row["status"] for row in json.loads((run_dir / "summary.json").read_text())["trials"]}
     trials = {}
     for folder in sorted((run_dir / "trials").iterdir()):
         rows = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines()]
         seed = yaml.safe_load((folder / "config.yaml").read_text())["seed"]
         trials[seed] = rows
-    return {"dir": run_dir, "algorithm": sweep["algorithm"], "task": sweep["task"], "sweep": sweep, "trials": trials}
+    return {
+        "dir": run_dir,
+        "algorithm": sweep["algorithm"],
+        "task": sweep["task"],
+        "sweep": sweep,
+        "trials": trials,
+        "unfinished": sorted(trial for trial, status in statuses.items() if status not in ("finished", "stopped")),
+    }
 
 
-def episodes_to(rows: list[dict], threshold: float) -> int | None:
-    """Episodes run when the best return first reached the threshold (None: never)."""
-    return next((row["episodes"] for row in rows if (row["best_return"] or -1e18) >= threshold), None)
+def episodes_to(rows: list[dict], threshold: float, metric: str) -> int | None:
+    """Episodes run when `metric` first reached the threshold (None: never)."""
+    return next((row["episodes"] for row in rows if (row[metric] or -1e18) >= threshold), None)
 
 
-def _cell(value: int | None, budget: int) -> str:
-    return f"{value:,}" if value is not None else f"not within {budget:,}"
+def _cell(value: int | None, ran: int) -> str:
+    return f"{value:,}" if value is not None else f"not within {ran:,}"
 
 
 def main() -> None:
@@ -57,28 +65,47 @@ def main() -> None:
     lines = [
         "# Learning results",
         "",
-        "Made by `python docs/results.py " + " ".join(str(p) for p in args.runs) + "` from these run directories",
-        "(do not edit by hand). Each trial's `best_return` is its best policy's mean return so far, as the",
-        "algorithm measured it during training (CMA-ES: the best candidate; ARS: the best perturbed policy),",
-        "the figure Mania et al. (2018) count episodes to. Episodes are those run until the threshold was",
-        "first reached.",
+        "Made by `python docs/results.py " + " ".join(str(p) for p in args.runs) + "` (do not edit by hand),",
+        "from run directories of `choreograph run experiments/<name>.yaml` with the sweep files named below.",
+        "",
+        "A cell is the number of episodes a trial had run when its `best_return` first reached the",
+        "threshold. `best_return` is the mean return of the best policy evaluated so far during training",
+        "(CMA-ES: the best candidate, on `eval_episodes` episodes; ARS: the best perturbed policy, on",
+        "`eval_episodes` episodes), so it is the best of many noisy evaluations. Mania et al. (2018) count",
+        "episodes until their periodic evaluation of the unperturbed policy (the mean of many rollouts)",
+        "reaches the threshold, a stricter figure: compare the two algorithms here with each other, not",
+        "with the paper's table. The second table counts episodes until the mean return of an",
+        "iteration's policies (all candidates, or all perturbed policies) reached the threshold, a figure",
+        "closer to the paper's. The median over seeds counts a trial that never got there as infinite.",
         "",
     ]
     for task, runs in by_task.items():
         threshold = THRESHOLDS[task]
         seeds = sorted(set.intersection(*(set(run["trials"]) for run in runs)))
         lines += [f"## {task}: episodes to reach {threshold:g}", ""]
-        lines += ["| algorithm | sweep file params | " + " | ".join(f"seed {s}" for s in seeds) + " | median |"]
-        lines += ["|---|---|" + "---|" * (len(seeds) + 1)]
+        for metric, what in (("best_return", "best return so far"), ("mean_return", "mean return of an iteration")):
+            lines += [f"| {what} | sweep file | " + " | ".join(f"seed {s}" for s in seeds) + " | median |"]
+            lines += ["|---|---|" + "---|" * (len(seeds) + 1)]
+            for run in runs:
+                ran = [run["trials"][s][-1]["episodes"] for s in seeds]
+                reached = [episodes_to(run["trials"][s], threshold, metric) for s in seeds]
+                middle = statistics.median(float("inf") if r is None else r for r in reached)
+                median = f"{middle:,.0f}" if middle != float("inf") else "-"
+                cells = " | ".join(_cell(r, n) for r, n in zip(reached, ran))
+                sweep_file = f"`experiments/{run['sweep']['name']}.yaml`"
+                lines.append(f"| {run['algorithm']} | {sweep_file} | {cells} | {median} |")
+            lines.append("")
+        for run in runs:
+            if run["unfinished"]:
+                ran = sorted({rows[-1]["episodes"] for rows in run["trials"].values()})
+                lines.append(
+                    f"`experiments/{run['sweep']['name']}.yaml`: trials {', '.join(run['unfinished'])} were stopped "
+                    f"(interrupted) at {ran[0]:,}-{ran[-1]:,} episodes of a budget of "
+                    f"{run['sweep']['budget'].get('episodes', 0):,}; `choreograph resume` continues them."
+                )
+                lines.append("")
         figure, axes = plt.subplots(figsize=(7, 4))
         for run, color in zip(runs, ("tab:blue", "tab:orange", "tab:green", "tab:red")):
-            budget = run["sweep"]["budget"].get("episodes", 0)
-            reached = [episodes_to(run["trials"][s], threshold) for s in seeds]
-            done = [r for r in reached if r is not None]
-            median = f"{statistics.median(done):,.0f}" if len(done) == len(reached) else "-"
-            params = ", ".join(f"{k}={v}" for k, v in (run["sweep"].get("params") or {}).items())
-            cells = " | ".join(_cell(r, budget) for r in reached)
-            lines.append(f"| {run['algorithm']} | {params} | {cells} | {median} |")
             for s in seeds:
                 rows = run["trials"][s]
                 axes.plot(
@@ -97,7 +124,7 @@ def main() -> None:
         figure.tight_layout()
         figure.savefig(picture, dpi=100)
         plt.close(figure)
-        lines += ["", f"![best return against episodes on {task}]({picture.name})", ""]
+        lines += [f"![best return against episodes on {task}]({picture.name})", ""]
     args.out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
 

@@ -224,7 +224,7 @@ def _serving(args: argparse.Namespace) -> _Zenoh | _InProcess:
             raise UserError("--in-process runs every job in this process: it takes no --listen or --workers")
         return _InProcess()
     listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
-    return _Zenoh(listen, os.cpu_count() or 1 if args.workers is None else args.workers)
+    return _Zenoh(listen, (os.cpu_count() or 1) if args.workers is None else args.workers)
 
 
 class _InProcess:

@@ -5,8 +5,8 @@ Two recordings, because a time-series view plots against the one active timeline
 curves or motion if they shared a recording (rerun#6828):
 
 `curves`, on the sequence timelines `iteration` and `env_steps`:
-    trials/returns/<id>      best and mean return per iteration
-    trials/internals/<id>    the algorithm's own numbers (CMA-ES: sigma; PPO: losses, KL, ...)
+    trials/returns/<id>      best and mean return per iteration, and any return the algorithm adds
+    trials/internals/<id>    the internals the algorithm's metrics declare (CMA-ES: sigma; PPO: losses, KL, ...)
     configs/best/c<i>        per configuration: mean, min and max over its seeds of best_return
     configs/mean/c<i>        the same of mean_return
 One entity per trial carries several series, because the viewer slows down with hundreds of

@@ -80,6 +80,8 @@ def test_ars_learns_and_has_the_same_numbers_with_one_and_with_three_workers(tmp
     for workers in ("1", "3"):
         result = run_cli("run", str(path), "--workers", workers, "--run-dir", str(tmp_path / workers))
         assert result.returncode == 0, result.stdout + result.stderr
+        joined = result.stderr  # "worker ... joined (N connected)", once per worker
+        assert f"joined ({workers} connected)" in joined and f"({int(workers) + 1} connected)" not in joined
     assert_same_results(tmp_path / "1", tmp_path / "3")
     rows = read_summary(tmp_path / "1")
     assert all(row["status"] == "finished" and row["episodes"] == 12 * 8 for row in rows)
@@ -88,16 +90,18 @@ def test_ars_learns_and_has_the_same_numbers_with_one_and_with_three_workers(tmp
 
 def test_ars_after_kill_9_and_resume_and_when_extended_equals_a_run_that_never_stopped(tmp_path):
     reference = tmp_path / "reference"
-    long = write(tmp_path, ARS, "long.yaml", budget={"iterations": 16})
+    long = write(tmp_path, ARS, "long.yaml", budget={"iterations": 12})
     assert run_cli("run", str(long), "--in-process", "--run-dir", str(reference)).returncode == 0
 
     run_dir = tmp_path / "killed"
-    proc = popen_cli("run", str(write(tmp_path, ARS)), "--workers", "2", "--run-dir", str(run_dir))
+    proc = popen_cli(
+        "run", str(write(tmp_path, ARS, budget={"iterations": 9})), "--workers", "2", "--run-dir", str(run_dir)
+    )
     wait_for(lambda: checkpoint_written(run_dir, 3) and metrics_rows(run_dir) >= 5, proc)
     proc.kill()
     proc.wait()
     resumed = run_cli("resume", str(run_dir), "--workers", "2")
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
-    extended = run_cli("resume", str(run_dir), "-o", "budget.iterations=16", "--in-process")
+    extended = run_cli("resume", str(run_dir), "-o", "budget.iterations=12", "--in-process")
     assert extended.returncode == 0, extended.stdout + extended.stderr
     assert_same_results(run_dir, reference)

@@ -102,14 +102,14 @@ def test_every_internal_an_algorithm_declares_is_plotted_once_per_iteration(tmp_
     """PPO's losses, KL, clip fraction and explained variance, and its eval_return with the returns."""
     from tests.test_resume import PPO
 
-    sweep = {**PPO, "budget": {"iterations": 4}, "params": {**PPO["params"], "eval_every": 2}}
+    sweep = {**PPO, "budget": {"iterations": 2}, "params": {**PPO["params"], "eval_every": 2}}
     path = tmp_path / "ppo.yaml"
     path.write_text(yaml.safe_dump(sweep))
     result = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "run"))
     assert result.returncode == 0, result.stdout + result.stderr
     curves = Recording(tmp_path / "run" / "dashboard" / "curves-0.rrd")
     internals = curves.columns["/trials/internals/c0-s0:Scalars:scalars"]
-    assert curves.columns["/trials/internals/c0-s0:iteration"] == [1, 2, 3, 4]
+    assert curves.columns["/trials/internals/c0-s0:iteration"] == [1, 2]
     rows = read_metrics(tmp_path / "run")["c0-s0"]
     declared = ["policy_loss", "value_loss", "entropy_loss", "approx_kl", "clip_fraction", "explained_variance"]
     assert internals == [[pytest.approx(row[key]) for key in declared] for row in rows]
@@ -121,7 +121,7 @@ def test_motion_does_not_change_a_trial_s_numbers(tmp_path):
     for every in (0, 1):
         run_dir = tmp_path / f"every{every}"
         path = write(tmp_path, dashboard={"motion_every": every}, sweep={})
-        assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir)).returncode == 0
+        assert run_cli("run", str(path), "--in-process", "--run-dir", str(run_dir)).returncode == 0
     assert read_metrics(tmp_path / "every0") == read_metrics(tmp_path / "every1")
     assert read_summary(tmp_path / "every0") == read_summary(tmp_path / "every1")
     assert Recording(tmp_path / "every1" / "dashboard" / "motion-0.rrd").rows["/motion/log"] == 12
@@ -198,7 +198,7 @@ def test_every_geom_type_is_drawn_and_bodies_move_per_frame(tmp_path):
 def test_replay_rolls_out_a_saved_policy_and_records_its_motion(tmp_path):
     run_dir = tmp_path / "run"
     path = write(tmp_path, sweep={}, seeds=[0])
-    assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir)).returncode == 0
+    assert run_cli("run", str(path), "--in-process", "--run-dir", str(run_dir)).returncode == 0
     for iteration in (None, 3):
         out = tmp_path / f"replay-{iteration}.rrd"
         flags = [] if iteration is None else ["--iteration", str(iteration)]

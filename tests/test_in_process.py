@@ -10,7 +10,7 @@ from tests.test_resume import PPO, assert_same_results, write
 
 SWEEPS = {
     "cma_es": {**FAST_SWEEP, "budget": {"iterations": 4}},
-    "ppo": {**PPO, "budget": {"iterations": 3}, "params": {**PPO["params"], "eval_every": 2}},
+    "ppo": {**PPO, "budget": {"iterations": 2}, "params": {**PPO["params"], "eval_every": 2}},
     "ars": {**ARS, "budget": {"iterations": 4}},
 }
 

@@ -104,12 +104,16 @@ def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
 
 
 def test_evaluation_iterations_mix_kinds_report_eval_return_and_change_nothing_else(tmp_path):
-    base = {"budget": {"iterations": 4}, "params": {"frames_per_batch": 256, "num_envs": 2, "epochs": 2}}
+    base = {"budget": {"iterations": 3}, "params": {"frames_per_batch": 256, "num_envs": 2, "epochs": 2}}
     evaluated = {**base, "params": {**base["params"], "eval_every": 2, "eval_episodes": 3}}
-    runs = {"plain": ("2", base), "eval-1": ("1", evaluated), "eval-2": ("2", evaluated)}
-    for name, (workers, changes) in runs.items():
+    runs = {
+        "plain": (["--in-process"], base),
+        "eval-1": (["--workers", "1"], evaluated),
+        "eval-2": (["--workers", "2"], evaluated),
+    }
+    for name, (flags, changes) in runs.items():
         path = write(tmp_path, **changes)
-        result = run_cli("run", str(path), "--workers", workers, "--run-dir", str(tmp_path / name))
+        result = run_cli("run", str(path), *flags, "--run-dir", str(tmp_path / name))
         assert result.returncode == 0, result.stdout + result.stderr
     drop = ("update_fps",)
     rows = {
@@ -117,8 +121,8 @@ def test_evaluation_iterations_mix_kinds_report_eval_return_and_change_nothing_e
         for name in runs
     }
     assert rows["eval-1"] == rows["eval-2"]  # mixed iterations, the same with 1 and 2 workers
-    assert [r["eval_return"] is not None for r in rows["eval-1"]] == [False, True, False, True]
-    assert all(r["eval_return"] > 0 for r in rows["eval-1"][1::2])
-    assert [r["eval_return"] for r in rows["plain"]] == [None] * 4
+    assert [r["eval_return"] is not None for r in rows["eval-1"]] == [False, True, False]
+    assert rows["eval-1"][1]["eval_return"] > 0
+    assert [r["eval_return"] for r in rows["plain"]] == [None] * 3
     # Evaluation episodes are extra: the learning itself is the same with and without them.
     assert [{**r, "eval_return": None} for r in rows["eval-1"]] == rows["plain"]

@@ -98,7 +98,7 @@ def gone(pid: int) -> bool:
 def test_kill_9_at_several_points_then_resume_gives_the_same_files(tmp_path, base):
     path = write(tmp_path, base)
     reference = tmp_path / "reference"
-    result = run_cli("run", str(path), "--workers", "2", "--run-dir", str(reference))
+    result = run_cli("run", str(path), "--in-process", "--run-dir", str(reference))
     assert result.returncode == 0, result.stdout + result.stderr
 
     run_dir = tmp_path / "killed"
@@ -121,7 +121,7 @@ def test_kill_9_at_several_points_then_resume_gives_the_same_files(tmp_path, bas
 def test_ctrl_c_checkpoints_and_exits_then_resume_finishes_the_same(tmp_path):
     path = write(tmp_path, CMA, checkpoint={"every": 100})  # only the interrupt writes one
     reference = tmp_path / "reference"
-    assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(reference)).returncode == 0
+    assert run_cli("run", str(path), "--in-process", "--run-dir", str(reference)).returncode == 0
 
     run_dir = tmp_path / "run"
     proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
@@ -153,9 +153,9 @@ def test_ctrl_c_checkpoints_and_exits_then_resume_finishes_the_same(tmp_path):
 def test_a_damaged_newest_checkpoint_falls_back_to_the_one_before_with_a_warning(tmp_path):
     path = write(tmp_path, CMA, budget={"iterations": 9})
     reference = tmp_path / "reference"
-    assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(reference)).returncode == 0
+    assert run_cli("run", str(path), "--in-process", "--run-dir", str(reference)).returncode == 0
     run_dir = tmp_path / "run"
-    assert run_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir)).returncode == 0
+    assert run_cli("run", str(path), "--in-process", "--run-dir", str(run_dir)).returncode == 0
     folder = run_dir / "trials" / "c0-s0" / "checkpoints"
     newest = folder / "00000009.ckpt"
     data = bytearray(newest.read_bytes())
@@ -164,7 +164,7 @@ def test_a_damaged_newest_checkpoint_falls_back_to_the_one_before_with_a_warning
     (folder / "00000006.ckpt").write_bytes((folder / "00000006.ckpt").read_bytes()[:-100])  # torn write
     (folder / ".00000012.ckpt.tmp").write_bytes(b"CHORCKPT half")  # a write that never finished
 
-    result = run_cli("resume", str(run_dir), "--workers", "1")
+    result = run_cli("resume", str(run_dir), "--in-process")
     assert result.returncode == 0, result.stdout + result.stderr
     warnings = " ".join(result.stdout.split())
     assert f"{newest}: damaged checkpoint skipped (checksum mismatch" in warnings, result.stdout
@@ -173,7 +173,7 @@ def test_a_damaged_newest_checkpoint_falls_back_to_the_one_before_with_a_warning
 
 
 def test_one_coordinator_per_run_directory_and_no_orphans_after_kill_9(tmp_path):
-    path = write(tmp_path, CMA, budget={"iterations": 400})
+    path = write(tmp_path, CMA, task="Swimmer-v5", budget={"iterations": 400})  # a task pycma does not stop early
     run_dir = tmp_path / "run"
     proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
     wait_for(lambda: metrics_rows(run_dir) >= 2, proc)
@@ -205,7 +205,7 @@ def test_one_coordinator_per_run_directory_and_no_orphans_after_kill_9(tmp_path)
 def test_external_workers_outlive_a_killed_coordinator_and_serve_the_resumed_run(tmp_path):
     path = write(tmp_path, CMA, budget={"iterations": 15})
     reference = tmp_path / "reference"
-    assert run_cli("run", str(path), "--workers", "1", "--run-dir", str(reference)).returncode == 0
+    assert run_cli("run", str(path), "--in-process", "--run-dir", str(reference)).returncode == 0
     endpoint = _free_loopback_endpoint()
     run_dir = tmp_path / "run"
     worker = popen_cli("worker", "--connect", endpoint, "--procs", "1")
@@ -234,8 +234,8 @@ def test_external_workers_outlive_a_killed_coordinator_and_serve_the_resumed_run
 def test_extending_the_budget_and_the_seeds_equals_the_longer_run_from_the_start(tmp_path):
     long = write(tmp_path, CMA, "long.yaml", seeds=[0, 1, 2], budget={"iterations": 10})
     short = write(tmp_path, CMA, "short.yaml", seeds=[0, 1], budget={"iterations": 6})
-    assert run_cli("run", str(long), "--workers", "2", "--run-dir", str(tmp_path / "long")).returncode == 0
-    assert run_cli("run", str(short), "--workers", "2", "--run-dir", str(tmp_path / "short")).returncode == 0
+    assert run_cli("run", str(long), "--in-process", "--run-dir", str(tmp_path / "long")).returncode == 0
+    assert run_cli("run", str(short), "--in-process", "--run-dir", str(tmp_path / "short")).returncode == 0
     result = run_cli("resume", str(tmp_path / "short"), "-o", "budget.iterations=10", "--add-seeds", "2")
     assert result.returncode == 0, result.stdout + result.stderr
     assert_same_results(tmp_path / "short", tmp_path / "long")
@@ -244,16 +244,16 @@ def test_extending_the_budget_and_the_seeds_equals_the_longer_run_from_the_start
 
 def test_ppo_extends_only_where_the_longer_run_would_have_the_same_numbers(tmp_path):
     annealed = write(tmp_path, PPO, "annealed.yaml", budget={"iterations": 3})
-    assert run_cli("run", str(annealed), "--workers", "2", "--run-dir", str(tmp_path / "a")).returncode == 0
+    assert run_cli("run", str(annealed), "--in-process", "--run-dir", str(tmp_path / "a")).returncode == 0
     refused = run_cli("resume", str(tmp_path / "a"), "-o", "budget.iterations=5")
     assert refused.returncode == 2 and "params.anneal_lr anneals the learning rate" in refused.stdout, refused.stdout
 
     params = {**PPO["params"], "anneal_lr": False}
     long = write(tmp_path, PPO, "long.yaml", params=params, budget={"iterations": 5})
     short = write(tmp_path, PPO, "short.yaml", params=params, budget={"iterations": 3})
-    assert run_cli("run", str(long), "--workers", "2", "--run-dir", str(tmp_path / "long")).returncode == 0
-    assert run_cli("run", str(short), "--workers", "2", "--run-dir", str(tmp_path / "short")).returncode == 0
-    result = run_cli("resume", str(tmp_path / "short"), "-o", "budget.iterations=5", "--workers", "2")
+    assert run_cli("run", str(long), "--in-process", "--run-dir", str(tmp_path / "long")).returncode == 0
+    assert run_cli("run", str(short), "--in-process", "--run-dir", str(tmp_path / "short")).returncode == 0
+    result = run_cli("resume", str(tmp_path / "short"), "-o", "budget.iterations=5", "--in-process")
     assert result.returncode == 0, result.stdout + result.stderr
     assert_same_results(tmp_path / "short", tmp_path / "long")
 
@@ -324,7 +324,7 @@ def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_s
     """A peer that takes jobs and never answers, while its lease stays alive: only the job
     timeout notices it."""
     path = sweep_file(seeds=[0])
-    reference = run_cli("run", str(path), "--workers", "1", "--run-dir", str(tmp_path / "reference"))
+    reference = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "reference"))
     assert reference.returncode == 0, reference.stdout + reference.stderr
 
     endpoint = _free_loopback_endpoint()

@@ -23,7 +23,7 @@ from workers.contract.wire import (
     Tensor3,
     Vector,
     all_finite,
-    check_policy,
+    check_normalizer,
 )
 
 Seed = Field(ge=0, lt=2**63)
@@ -65,8 +65,12 @@ class Evaluate(Request):
     def _consistent(self) -> Evaluate:
         if self.seeds.shape[0] == 0 or (self.seeds < 0).any():
             raise ValueError("at least one non-negative episode seed")
-        check_policy(self.params, self.obs_mean, self.obs_std)
+        if not all_finite(self.params):
+            raise ValueError("params must be finite")
         return self
+
+    def check_shared(self) -> None:
+        check_normalizer(self.obs_mean, self.obs_std)
 
     def answered_by(self, result: Result) -> str | None:
         assert isinstance(result, Evaluated)
@@ -157,12 +161,16 @@ class Collect(Request):
 
     @model_validator(mode="after")
     def _consistent(self) -> Collect:
-        check_policy(self.params, self.obs_mean, self.obs_std)
-        if not all_finite(self.log_std) or self.start.obs.shape != self.obs_mean.shape:
-            raise ValueError("log_std must be finite, the slot's obs the normalizer's size")
+        if self.start.obs.shape != self.obs_mean.shape:
+            raise ValueError("the slot's obs must be the normalizer's size")
         if self.frames * max(self.obs_mean.shape[0], 1) > 2**25:
             raise ValueError("the request would collect more than 2**25 observation values")
         return self
+
+    def check_shared(self) -> None:
+        check_normalizer(self.obs_mean, self.obs_std)
+        if not all_finite(self.params, self.log_std):
+            raise ValueError("params and log_std must be finite")
 
     def answered_by(self, result: Result) -> str | None:
         assert isinstance(result, Collected)
@@ -200,7 +208,9 @@ class Record(Request):
 
     @model_validator(mode="after")
     def _consistent(self) -> Record:
-        check_policy(self.params, self.obs_mean, self.obs_std)
+        if not all_finite(self.params):
+            raise ValueError("params must be finite")
+        check_normalizer(self.obs_mean, self.obs_std)
         return self
 
 
@@ -226,12 +236,12 @@ class Perturb(Request):
     seeds: IntVector
     direction_seed: int = Seed
 
-    @model_validator(mode="after")
-    def _consistent(self) -> Perturb:
+    def check_shared(self) -> None:
         if self.seeds.shape[0] == 0 or (self.seeds < 0).any():
             raise ValueError("at least one non-negative episode seed")
-        check_policy(self.params, self.obs_mean, self.obs_std)
-        return self
+        if not all_finite(self.params):
+            raise ValueError("params must be finite")
+        check_normalizer(self.obs_mean, self.obs_std)
 
     def direction(self) -> np.ndarray:
         return np.random.default_rng(self.direction_seed).standard_normal(self.params.shape[0])

@@ -14,12 +14,11 @@ Nothing is unpickled or executed.
 from __future__ import annotations
 
 import json
-import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, TypeVar
 
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
@@ -46,6 +45,13 @@ class Array:
 
     dtype: str
     ndim: int
+
+    @property
+    def itemsize(self) -> int:
+        return _ITEMSIZE[self.dtype]
+
+
+_ITEMSIZE = {"<f8": 8, "<i8": 8, "|b1": 1}
 
 
 def _coerce(spec: Array) -> Callable[[Any], np.ndarray]:
@@ -103,6 +109,10 @@ class Request(Part):
             raise TypeError(f"request kind {cls.KIND!r} is defined twice")
         REQUESTS[cls.KIND] = cls
 
+    def check_shared(self) -> None:
+        """Raise ValueError when the SHARED fields are not what a worker can run; checked once per
+        job, for all its requests, rather than in each request's own validator."""
+
     def answered_by(self, result: Result) -> str | None:
         """Why `result` cannot be the answer to this request (None when it can)."""
         return None
@@ -113,7 +123,8 @@ class Request(Part):
 
 
 def _equal(a: Any, b: Any) -> bool:
-    return bool(np.array_equal(a, b)) if isinstance(a, np.ndarray) else a == b
+    # Requests of one iteration, and rows of a decoded job, hold the very same shared arrays.
+    return a is b or (bool(np.array_equal(a, b)) if isinstance(a, np.ndarray) else a == b)
 
 
 class Job(BaseModel):
@@ -132,6 +143,7 @@ class Job(BaseModel):
         first = self.requests[0]
         if not all(first.batches_with(r) for r in self.requests[1:]):
             raise ValueError(f"a job's requests must be of one kind and agree on {', '.join(first.SHARED)}")
+        first.check_shared()
         return self
 
     @property
@@ -270,7 +282,10 @@ def _result_kind(result: type[Result]) -> str:
 # -- decode ----------------------------------------------------------------------------------------
 
 
-def decode(data: bytes, expected: type[Job] | type[Reply] | type[JobError], kind: type[Request] | None = None) -> Any:
+M = TypeVar("M", Job, Reply, JobError)
+
+
+def decode(data: bytes, expected: type[M], kind: type[Request] | None = None) -> M:
     """Parse and validate one message of type `expected` (a reply: to requests of `kind`)."""
     header, offset = _header(data)
     message = header["message"]
@@ -356,11 +371,14 @@ class _Buffers:
             raise ProtocolError(f"{where}: no shape for array {name}")
         shape = self.shapes[self.next]
         self.next += 1
-        valid = isinstance(shape, list) and len(shape) == spec.ndim
-        if not valid or any(type(n) is not int or not 0 <= n < 2**31 for n in shape):
+        count = 1
+        valid = type(shape) is list and len(shape) == spec.ndim
+        for n in shape if valid else ():
+            valid = valid and type(n) is int and 0 <= n < 2**31
+            count *= n if valid else 0
+        if not valid:
             raise ProtocolError(f"{where}: array {name} shape {shape!r} must be {spec.ndim} non-negative integers")
-        count = math.prod(shape)
-        nbytes = count * np.dtype(spec.dtype).itemsize
+        nbytes = count * spec.itemsize
         if self.offset + nbytes > len(self.data):
             raise ProtocolError(f"{where}: array {name} needs {nbytes} bytes, {len(self.data) - self.offset} remain")
         if spec.dtype == "|b1":
@@ -388,16 +406,17 @@ def _validate(model: type[BaseModel], values: Any, where: str) -> Any:
         raise ProtocolError(f"invalid {where}: {exc}") from None
 
 
-def check_policy(params: np.ndarray, obs_mean: np.ndarray, obs_std: np.ndarray) -> None:
-    """What a request's policy must be for a worker to run it."""
+def check_normalizer(obs_mean: np.ndarray, obs_std: np.ndarray) -> None:
+    """What a request's observation normalizer must be for a worker to run it."""
     if obs_mean.shape != obs_std.shape:
         raise ValueError(f"obs_mean {obs_mean.shape} and obs_std {obs_std.shape} differ in shape")
-    if not (np.isfinite(params).all() and np.isfinite(obs_mean).all()):
-        raise ValueError("params and obs_mean must be finite")
+    if not np.isfinite(obs_mean).all():
+        raise ValueError("obs_mean must be finite")
     if not (np.isfinite(obs_std).all() and (obs_std > 0).all()):
         raise ValueError("obs_std must be finite and positive")
 
 
 def all_finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.isfinite(a).all()) for a in arrays)
+    joined = arrays[0] if len(arrays) == 1 else np.concatenate([a.ravel() for a in arrays])
+    return bool(np.isfinite(joined).all())
 
