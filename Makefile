@@ -24,6 +24,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/ppo_throughput.py
 	$(BIN)/python benchmarks/checkpoint_cost.py
 	$(BIN)/python benchmarks/dashboard_cost.py
+	$(BIN)/python benchmarks/wire_cost.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
