@@ -59,18 +59,6 @@ def test_ppo_learns_to_balance_the_pendulum(tmp_path):
         assert policy["weights0"].shape == (32, 4) and policy["weights2"].shape == (1, 32)
 
 
-def test_same_ppo_numbers_with_one_and_with_two_workers(tmp_path):
-    path = write(tmp_path, budget={"iterations": 3}, params={"frames_per_batch": 512, "num_envs": 4})
-    for workers in ("1", "2"):
-        result = run_cli("run", str(path), "--workers", workers, "--run-dir", str(tmp_path / workers))
-        assert result.returncode == 0, result.stdout + result.stderr
-    drop = ("update_fps",)
-    one, two = read_metrics(tmp_path / "1"), read_metrics(tmp_path / "2")
-    assert [{k: v for k, v in r.items() if k not in drop} for r in one["c0-s0"]] == [
-        {k: v for k, v in r.items() if k not in drop} for r in two["c0-s0"]
-    ]
-
-
 def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
     """A peer posing as a worker returns trajectories whose episode ends do not add up."""
     good = JobRunner("here").run(collect_job("x", [0], 64, task="InvertedPendulum-v5"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import subprocess
 import sys
@@ -120,3 +121,16 @@ def test_the_type_checker_refuses_an_algorithm_whose_ask_returns_no_requests(tmp
         assert checked.returncode == 0, checked.stdout
     else:
         assert checked.returncode == 1 and 'got "Made", expected "Algorithm"' in checked.stdout, checked.stdout
+
+
+def test_an_algorithm_is_imported_only_when_a_sweep_names_it(sweep_file):
+    """Validating and building a CMA-ES sweep imports neither PPO's module nor torch."""
+    probe = (
+        "import sys; from orchestrator import sweep; from orchestrator.trials import Trial; "
+        f"Trial(sweep.load({str(sweep_file())!r}).trials[0], 0); "
+        "print([m for m in sys.modules if m.split('.')[0] == 'torch' or m.startswith('algorithms.')])"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    loaded = set(ast.literal_eval(done.stdout))
+    assert "algorithms.cma_es" in loaded and not loaded & {"algorithms.ppo", "algorithms.ars", "torch"}, loaded
