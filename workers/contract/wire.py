@@ -14,6 +14,7 @@ Nothing is unpickled or executed.
 from __future__ import annotations
 
 import json
+import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -371,13 +372,10 @@ class _Buffers:
             raise ProtocolError(f"{where}: no shape for array {name}")
         shape = self.shapes[self.next]
         self.next += 1
-        count = 1
-        valid = type(shape) is list and len(shape) == spec.ndim
-        for n in shape if valid else ():
-            valid = valid and type(n) is int and 0 <= n < 2**31
-            count *= n if valid else 0
-        if not valid:
+        dims = shape if type(shape) is list and len(shape) == spec.ndim else None
+        if dims is None or not all(type(n) is int and 0 <= n < 2**31 for n in dims):
             raise ProtocolError(f"{where}: array {name} shape {shape!r} must be {spec.ndim} non-negative integers")
+        count = math.prod(shape)
         nbytes = count * spec.itemsize
         if self.offset + nbytes > len(self.data):
             raise ProtocolError(f"{where}: array {name} needs {nbytes} bytes, {len(self.data) - self.offset} remain")
