@@ -9,12 +9,13 @@ import socket
 import sys
 import time
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from workers.threads import pin_single_thread
 
 pin_single_thread()  # before anything imports numpy
 
+from pydantic import ValidationError  # noqa: E402
 from rich.console import Console  # noqa: E402
 
 from orchestrator.errors import UserError  # noqa: E402
@@ -78,9 +79,19 @@ def main(argv: list[str] | None = None) -> int:
     shown.add_argument("--serve-web", type=_port, nargs="?", const=9090, metavar="PORT", help="serve the web viewer")
     shown.add_argument("--save", type=Path, metavar="FILE.rrd", help="write the recording to a file, show nothing")
 
+    clip = commands.add_parser("clip", help="motion clips").add_subparsers(dest="clip_command", required=True)
+    show = clip.add_parser("show", help="play a clip kinematically on a character, to check it and a joint map")
+    show.add_argument("clip", help="a clip name (walk, run, ...) or a DeepMimic clip file")
+    show.add_argument("--character", metavar="XML", help="an MJCF model (default: choreograph's humanoid)")
+    show.add_argument("--joints", metavar="MAP", help="with --character: chest=abdomen,neck=head,...")
+    shown = show.add_mutually_exclusive_group()
+    shown.add_argument("--serve-web", type=_port, nargs="?", const=9090, metavar="PORT", help="serve the web viewer")
+    shown.add_argument("--save", type=Path, metavar="FILE.rrd", help="write the recording to a file, show nothing")
+
     args = parser.parse_args(argv)
     try:
         command = {
+            "clip": _clip_show,
             "run": _run,
             "resume": _resume,
             "worker": _worker,
@@ -427,6 +438,46 @@ def _replay(args: argparse.Namespace) -> int:
     )
     if args.serve_web is not None:
         console.print("serving the replay; Ctrl-C to stop", highlight=False)
+        try:
+            while True:
+                time.sleep(1)
+        except KeyboardInterrupt:
+            pass
+    rec.disconnect()
+    return 0
+
+
+def _clip_show(args: argparse.Namespace) -> int:
+    import rerun as rr
+
+    from orchestrator import imitation, replay
+    from orchestrator.dashboard import APP_IDS, Live
+
+    task: dict[str, Any] = {"imitate": args.clip}
+    if args.character is not None:
+        pairs = [item.partition("=") for item in (args.joints or "").split(",") if item]
+        if not pairs or any(not sep or not a or not b for a, sep, b in pairs):
+            raise UserError("--character needs --joints CLIP_JOINT=MODEL_JOINT,... (e.g. chest=abdomen,neck=head)")
+        task["character"] = {"xml": args.character, "joints": {a: b for a, _, b in pairs}}
+    elif args.joints is not None:
+        raise UserError("--joints maps the joints of a --character")
+    try:
+        config = imitation.ImitateConfig.model_validate(imitation.anchor_paths(task, Path.cwd()))
+    except ValidationError as exc:
+        raise UserError(f"clip show: {exc.errors()[0]['msg']}") from None
+    spec = imitation.resolve(config)
+    assert not isinstance(spec, str)
+    rec = rr.RecordingStream(APP_IDS["motion"], recording_id=f"clip-{args.clip}")
+    if args.save is not None:
+        sinks = [rr.FileSink(args.save)]
+    else:
+        [sinks] = Live(viewer=args.serve_web is None, serve_web=args.serve_web).sinks(1)
+    rec.set_sinks(*sinks)
+    frames = replay.record_clip(spec, rec)
+    rec.flush(timeout_sec=10.0)
+    console.print(f"clip {args.clip} on {spec.character}: {frames} frames", highlight=False)
+    if args.serve_web is not None:
+        console.print("serving the clip; Ctrl-C to stop", highlight=False)
         try:
             while True:
                 time.sleep(1)

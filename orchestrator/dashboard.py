@@ -149,18 +149,18 @@ class Dashboard:
             self._configs.setdefault(_config_of(trial), []).append(trial)
         # Per configuration: iteration -> {trial id: (best, mean)}, until every seed has it.
         self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {c: {} for c in self._configs}
-        self._models = {task: Task(task).env for task in {t.spec.config.task for t in trials}}
+        self._models = {task: Task(task).env for task in {t.spec.task for t in trials}}
         self.segment_s = motion_segment_s(self._models)
         self._motions: dict[str, tuple[Trial, int]] = {}  # motion job id -> (trial, iteration)
         self.curves.send_blueprint(_curves_blueprint())
         first = trials[0]
-        track = scene.body_paths(self._models[first.spec.config.task].model, f"motion/{first.spec.id}")[1]
+        track = scene.body_paths(self._models[first.spec.task].model, f"motion/{first.spec.id}")[1]
         self.motion.send_blueprint(motion_blueprint(track, len(trials)))
         for index, trial in enumerate(trials):
             self._style(trial)
             root = f"motion/{trial.spec.id}"
             self.motion.log(root, rr.Transform3D(translation=[0.0, TRIAL_SPACING_M * index, 0.0]), static=True)
-            scene.log_geometry(self.motion, root, self._models[trial.spec.config.task].model)
+            scene.log_geometry(self.motion, root, self._models[trial.spec.task].model)
 
     def _stream(self, name: str, recording_id: str, sinks: list) -> rr.RecordingStream:
         stream = rr.RecordingStream(
@@ -232,7 +232,7 @@ class Dashboard:
             "motion/log", rr.TextLog(f"{trial.spec.id} iteration {iteration}: return {motion.episode_return:.1f}")
         )
         times = start + motion.frame_dt * np.arange(len(motion.xpos))
-        model = self._models[trial.spec.config.task].model
+        model = self._models[trial.spec.task].model
         scene.log_motion(self.motion, f"motion/{trial.spec.id}", model, times, motion.xpos, motion.xquat)
 
     def _motion_job(self, trial: Trial, iteration: int, policy: Policy) -> wire.Job:
@@ -248,7 +248,7 @@ class Dashboard:
         record = Record(
             params=policy.params, obs_mean=policy.obs_mean, obs_std=policy.obs_std, obs_clip=policy.obs_clip, seed=seed
         )
-        return wire.Job(job_id=job_id, task=trial.spec.config.task, policy=trial.spec.config.policy, requests=(record,))
+        return wire.Job(job_id=job_id, task=trial.spec.task, policy=trial.spec.config.policy, requests=(record,))
 
     # -- per configuration ---------------------------------------------------------------------
 

@@ -14,15 +14,17 @@ import rerun as rr
 import yaml
 from pydantic import ValidationError
 
-from orchestrator import scene
+from orchestrator import imitation, scene
 from orchestrator.dashboard import motion_blueprint
 from orchestrator.errors import UserError
 from orchestrator.sweep import TrialConfig
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
+from workers.contract.motion import ImitateSpec
 from workers.contract.policies import layout
 from workers.contract.tasks import Task, task_info
 from workers.handlers import JobRunner
+from workers.motion.imitate import Imitation
 
 
 def policy_file(run_dir: Path, trial_id: str, iteration: int | None) -> Path:
@@ -50,7 +52,8 @@ def motion_job(
         config = TrialConfig.model_validate({k: v for k, v in raw.items() if k != "seed"})
     except (OSError, yaml.YAMLError, ValidationError, AttributeError) as exc:
         raise UserError(f"{config_path}: not a trial config: {exc}") from None
-    info = task_info(config.task)
+    task = imitation.resolve(config.task)
+    info = task_info(task)
     try:
         with np.load(path, allow_pickle=False) as arrays:
             params = [
@@ -72,7 +75,7 @@ def motion_job(
             obs_mean=np.asarray(obs_mean, dtype=np.float64),
             obs_std=np.asarray(obs_std, dtype=np.float64),
         )
-        job = wire.Job(job_id=f"{trial_id}/replay", task=config.task, policy=config.policy, requests=(record,))
+        job = wire.Job(job_id=f"{trial_id}/replay", task=task, policy=config.policy, requests=(record,))
     except ValidationError as exc:
         raise UserError(f"{path}: {exc.errors()[0]['msg']}") from None
     return config, job
@@ -82,7 +85,7 @@ def record(config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recor
     """Roll the policy out and log its scene and motion to `rec`, with a view that follows it."""
     [motion] = JobRunner("replay").run(job).results
     assert isinstance(motion, Recorded)
-    task = Task(config.task)
+    task = Task(job.task)
     root = f"motion/{job.job_id.split('/')[0]}"
     rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1]))
     scene.log_geometry(rec, root, task.env.model)
@@ -90,3 +93,21 @@ def record(config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recor
     scene.log_motion(rec, root, task.env.model, times, motion.xpos, motion.xquat)
     task.env.close()
     return motion
+
+
+def record_clip(task: ImitateSpec, rec: rr.RecordingStream, cycles: int = 3) -> int:
+    """Play a clip kinematically on its character (`cycles` times when it loops) and log its scene
+    and motion to `rec`; returns the number of frames."""
+    env = Task(task).env
+    assert isinstance(env, Imitation)
+    duration = env.clip.duration * (cycles if env.clip.loop else 1)
+    times = np.arange(0.0, duration + 1e-9, env.dt)
+    xpos, xquat = np.empty((len(times), env.model.nbody, 3)), np.empty((len(times), env.model.nbody, 4))
+    for i, t in enumerate(times):
+        env.set_reference(env.data, float(t))
+        xpos[i], xquat[i] = env.data.xpos, env.data.xquat
+    root = "motion/clip"
+    rec.send_blueprint(motion_blueprint(scene.body_paths(env.model, root)[1]))
+    scene.log_geometry(rec, root, env.model)
+    scene.log_motion(rec, root, env.model, times, xpos, xquat)
+    return len(times)

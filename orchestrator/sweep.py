@@ -17,24 +17,28 @@ import typing
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
     NonNegativeInt,
     PositiveInt,
+    Tag,
     ValidationError,
     field_validator,
     model_validator,
 )
 
 import algorithms
+from orchestrator import imitation
 from orchestrator.errors import UserError
+from orchestrator.imitation import ImitateConfig
 from workers.contract.policies import LinearPolicy, PolicySpec
-from workers.contract.tasks import task_ids
+from workers.contract.tasks import TaskSpec, task_ids
 
 KeyPath = tuple[str | int, ...]
 
@@ -97,13 +101,20 @@ class SweepSpec(BaseModel):
         return axes
 
 
+# A task is a gymnasium env id or a tracking task (a mapping with `imitate`).
+TaskConfig = Annotated[
+    Annotated[str, Tag("id")] | Annotated[ImitateConfig, Tag("imitate")],
+    Discriminator(lambda value: "id" if isinstance(value, str) else "imitate"),
+]
+
+
 class TrialConfig(BaseModel):
     """What one trial runs: everything in a sweep file but the seeds list and the sweep."""
 
     model_config = ConfigDict(extra="forbid")
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,79}$")
     algorithm: str
-    task: str
+    task: TaskConfig
     policy: PolicySpec = Field(default_factory=LinearPolicy)
     budget: Budget
     params: dict[str, Any] = Field(default_factory=dict)
@@ -115,8 +126,10 @@ class TrialConfig(BaseModel):
 
     @field_validator("task")
     @classmethod
-    def _known_task(cls, name: str) -> str:
-        return _one_of(name, list(task_ids()), "gymnasium MuJoCo v5 env id")
+    def _known_task(cls, task: str | ImitateConfig) -> str | ImitateConfig:
+        if isinstance(task, ImitateConfig):
+            return task
+        return _one_of(task, list(task_ids()), "gymnasium MuJoCo v5 env id")
 
     def params_model(self) -> type[BaseModel]:
         return algorithms.get(self.algorithm).params
@@ -151,6 +164,7 @@ class TrialSpec:
     seed: int
     config: TrialConfig
     params: BaseModel  # the algorithm's validated params
+    task: TaskSpec  # config.task as jobs carry it
 
 
 @dataclass(frozen=True)
@@ -197,6 +211,7 @@ def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
         key, value = parse_override(item)
         _set_dotted(raw, key, value, path, f"-o {item}")
         origins[tuple(key.split("."))] = (f"-o {item}", None)
+    _anchor(raw, path.parent)
     report = _Report(path, lines)
     try:
         base = SweepFile.model_validate(raw)
@@ -220,12 +235,42 @@ def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
         except ValidationError as exc:
             problems += report.lines_of(exc, ("params",), origins, config.params_model())
             continue
+        try:
+            task = imitation.resolve(config.task)
+        except UserError as exc:
+            problems.append(f"{report._where(('task',), origins)}: {exc}")
+            continue
         label = " ".join(f"{key}={_short(value)}" for key, value in varied.items())
         for seed in base.seeds:
-            trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params))
+            trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params, task))
     if problems:
         raise UserError("\n".join(dict.fromkeys(problems)))
     return Sweep(str(path), raw, trials, base.checkpoint, base.dashboard)
+
+
+def _anchor(raw: dict, base: Path) -> None:
+    """Relative paths in the task (and in swept tasks) made absolute against the sweep file's folder,
+    so the run directory's copy of the sweep names the same files."""
+    if "task" in raw:
+        raw["task"] = imitation.anchor_paths(raw["task"], base)
+    sweep = raw.get("sweep")
+    for axes in (sweep.get("grid"), sweep.get("zip")) if isinstance(sweep, dict) else ():
+        if not isinstance(axes, dict):
+            continue
+        for key, values in axes.items():
+            if key.split(".")[0] == "task" and isinstance(values, list):
+                *parents, leaf = key.split(".")
+                axes[key] = [_anchored(parents[1:], leaf, value, base) for value in values]
+
+
+def _anchored(parents: list[str], leaf: str, value: Any, base: Path) -> Any:
+    if not parents and leaf == "task":
+        return imitation.anchor_paths(value, base)
+    if (parents, leaf) == ([], "imitate"):
+        return imitation.anchor_paths({"imitate": value}, base)["imitate"]
+    if (parents, leaf) == (["character"], "xml"):
+        return imitation.anchor_paths({"character": {"xml": value}}, base)["character"]["xml"]
+    return value
 
 
 def _short(value: Any) -> str:
@@ -328,14 +373,12 @@ class _Report:
         return f"{msg} (got {_short(err.get('input'))})"
 
 
-_POLICY_TAGS = {"linear", "mlp"}
+_UNION_TAGS = {"policy": {"linear", "mlp"}, "task": {"id", "imitate"}, "character": {"humanoid", "file"}}
 
 
 def _clean_loc(loc: tuple) -> KeyPath:
-    """Drop the union tag pydantic puts in the path of a policy error (policy.mlp.hidden)."""
-    if len(loc) > 1 and loc[0] == "policy" and loc[1] in _POLICY_TAGS:
-        return (loc[0], *loc[2:])
-    return tuple(loc)
+    """Drop the union tags pydantic puts in the path of an error (policy.mlp.hidden)."""
+    return tuple(p for i, p in enumerate(loc) if not (i and p in _UNION_TAGS.get(str(loc[i - 1]), ())))
 
 
 def _allowed_keys(parent: KeyPath, params: type[BaseModel] | None) -> list[str]:

@@ -42,7 +42,7 @@ SIDE_JOBS_WAIT_S = 30.0
 
 def trial_shape(spec: TrialSpec) -> TrialShape:
     config = spec.config
-    info = task_info(config.task)
+    info = task_info(spec.task)
     return TrialShape(
         obs_dim=info.obs_dim,
         act_dim=info.act_dim,
@@ -59,7 +59,7 @@ class Trial:
     def __init__(self, spec: TrialSpec, index: int):
         self.spec = spec
         self.index = index
-        self.info = task_info(spec.config.task)
+        self.info = task_info(spec.task)
         self.algorithm = algorithms.get(spec.config.algorithm).build(spec.params, trial_shape(spec))
         self.status = "pending"
         self.reason: str | None = None
@@ -109,7 +109,7 @@ class Trial:
                 self._jobs[job_id], self._kinds[job_id] = range(first, last), requests[start].KIND
                 config = self.spec.config
                 batch = tuple(requests[first:last])
-                jobs.append(wire.Job(job_id=job_id, task=config.task, policy=config.policy, requests=batch))
+                jobs.append(wire.Job(job_id=job_id, task=self.spec.task, policy=config.policy, requests=batch))
             start = run
         return jobs
 

@@ -57,11 +57,11 @@ def run_slot(
     for t in range(frames):
         action = policy(obs) + std * rng.standard_normal(info.act_dim)
         obs_buf[t], act_buf[t] = obs, action
-        obs, reward, term, _, _ = env.step(np.clip(action, info.act_low, info.act_high))
+        obs, reward, term, trunc, _ = env.step(np.clip(action, info.act_low, info.act_high))
         rewards[t] = reward
         steps += 1
         episode_return += float(reward)
-        if term or steps >= info.max_episode_steps:
+        if term or trunc or steps >= info.max_episode_steps:
             terminated[t], truncated[t] = term, not term
             finals.append(obs)
             final_steps.append(t)

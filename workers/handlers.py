@@ -18,7 +18,7 @@ from workers.collect import run_slot, state_size
 from workers.contract import wire
 from workers.contract.kinds import Antithetic, Collect, Collected, Evaluate, Evaluated, Perturb, Record, Recorded
 from workers.contract.policies import NumpyPolicy, PolicySpec, num_params, unflatten
-from workers.contract.tasks import Task
+from workers.contract.tasks import Task, TaskSpec
 from workers.rollout import evaluate, record_episode
 
 R = TypeVar("R", bound=wire.Request)
@@ -107,7 +107,7 @@ class JobRunner:
 
     def __init__(self, worker_id: str):
         self.worker_id = worker_id
-        self._tasks: dict[str, Task] = {}
+        self._tasks: dict[TaskSpec, Task] = {}
 
     def run(self, job: wire.Job) -> wire.Reply:
         started = time.perf_counter()

@@ -16,7 +16,7 @@ def run_episode(
     obs_buffer: np.ndarray,
     poses: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[float, int]:
-    """One episode from `reset(seed=seed)` to termination or the time limit.
+    """One episode from `reset(seed=seed)` to termination, truncation or the time limit.
 
     Observations the policy saw are written to `obs_buffer` rows [0, length); with `poses`
     (xpos and xquat buffers), every body's world pose to rows [0, length], after the reset first.
@@ -28,11 +28,11 @@ def run_episode(
         poses[0][0], poses[1][0] = env.data.xpos, env.data.xquat
     for t in range(max_steps):
         obs_buffer[t] = obs
-        obs, reward, terminated, _, _ = env.step(policy(obs))
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
         total += float(reward)
         if poses is not None:
             poses[0][t + 1], poses[1][t + 1] = env.data.xpos, env.data.xquat
-        if terminated:
+        if terminated or truncated:  # truncated: a clip that does not loop has ended
             return total, t + 1
     return total, max_steps
 

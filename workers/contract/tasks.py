@@ -1,4 +1,5 @@
-"""The tasks workers can run: gymnasium's MuJoCo v5 environments."""
+"""The tasks workers can run: gymnasium's MuJoCo v5 environments, named by their ids, and tracking
+tasks (a character imitating a clip), given whole as an ImitateSpec."""
 
 from __future__ import annotations
 
@@ -9,6 +10,11 @@ from typing import cast
 import gymnasium as gym
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+from workers.contract.motion import ImitateSpec
+from workers.motion import imitate
+
+TaskSpec = str | ImitateSpec
 
 
 @lru_cache(maxsize=1)
@@ -42,11 +48,25 @@ class Task:
     Python calls and checks that a validated policy does not need.
     """
 
-    def __init__(self, task_id: str):
-        if task_id not in task_ids():
-            raise ValueError(f"unknown task {task_id!r}")
-        wrapped = gym.make(task_id)
-        self.task_id = task_id
+    env: MujocoEnv | imitate.Imitation
+
+    def __init__(self, spec: TaskSpec):
+        if isinstance(spec, ImitateSpec):
+            self.task_id = spec.label
+            self.env = env = imitate.from_spec(spec)
+            self.info = TaskInfo(
+                obs_dim=env.obs_dim,
+                act_dim=env.act_dim,
+                act_low=np.full(env.act_dim, -imitate.ACTION_BOUND),
+                act_high=np.full(env.act_dim, imitate.ACTION_BOUND),
+                max_episode_steps=env.max_episode_steps,
+                frame_dt=env.dt,
+            )
+            return
+        if spec not in task_ids():
+            raise ValueError(f"unknown task {spec!r}")
+        wrapped = gym.make(spec)
+        self.task_id = spec
         self.env = cast(MujocoEnv, wrapped.unwrapped)
         box = cast(gym.spaces.Box, self.env.action_space)
         assert wrapped.spec is not None and wrapped.spec.max_episode_steps is not None
@@ -61,7 +81,7 @@ class Task:
 
 
 @cache
-def task_info(task_id: str) -> TaskInfo:
-    task = Task(task_id)
+def task_info(spec: TaskSpec) -> TaskInfo:
+    task = Task(spec)
     task.env.close()
     return task.info

@@ -24,6 +24,7 @@ from typing import Annotated, Any, ClassVar, TypeVar
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
+from workers.contract.motion import ImitateSpec
 from workers.contract.policies import PolicySpec
 
 MAGIC = b"CHOR"
@@ -133,7 +134,7 @@ class Job(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, arbitrary_types_allowed=True)
     job_id: str = JobId
-    task: str = Field(max_length=100)
+    task: Annotated[str, Field(max_length=100)] | ImitateSpec
     policy: PolicySpec
     requests: tuple[Request, ...]
 

@@ -1,0 +1,117 @@
+"""Tracking tasks in sweep files: `task: {imitate: walk}`, read from files and checked here.
+
+A clip is a name (one of the humanoid clips pybullet's data files carry, `choreograph[motion]`) or a
+path to a DeepMimic clip; a character is `humanoid` (choreograph's own, DeepMimic's skeleton) or an
+MJCF file with a joint map. Paths are relative to the sweep file's folder; a run directory keeps
+them absolute, so `resume` reads the same files. The coordinator reads the files, builds the task
+once to check it, and sends its contents in every job (an ImitateSpec).
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.util
+from functools import cache
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+
+from orchestrator.errors import UserError
+from workers.contract.motion import MAX_CLIP_CHARS, MAX_XML_CHARS, ImitateOptions, ImitateSpec
+from workers.contract.tasks import TaskSpec, task_info
+from workers.motion.character import HUMANOID_END_EFFECTORS, CharacterError, humanoid_xml
+from workers.motion.clip import JOINTS, NAMED, ClipError
+
+
+class CharacterFile(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    xml: str = Field(min_length=1, description="an MJCF file; its first joint is the root's free joint")
+    joints: dict[str, str] = Field(min_length=1, description="DeepMimic's joint -> the model's joint")
+    end_effectors: list[str] = Field(default_factory=list, description="bodies whose positions the reward tracks")
+
+
+class ImitateConfig(ImitateOptions):
+    imitate: str = Field(min_length=1, description=f"a clip: one of {', '.join(NAMED)}, or a path")
+    character: Annotated[
+        Annotated[Literal["humanoid"], Tag("humanoid")] | Annotated[CharacterFile, Tag("file")],
+        Discriminator(lambda value: "humanoid" if isinstance(value, str) else "file"),
+    ] = "humanoid"
+
+
+def anchor_paths(task: Any, base: Path) -> Any:
+    """`task` (a sweep file's raw value) with its relative paths made absolute against `base`."""
+    if not isinstance(task, dict):
+        return task
+    task = dict(task)
+    if isinstance(task.get("imitate"), str) and task["imitate"] not in NAMED:
+        task["imitate"] = str((base / task["imitate"]).resolve())
+    character = task.get("character")
+    if isinstance(character, dict) and isinstance(character.get("xml"), str):
+        task["character"] = {**character, "xml": str((base / character["xml"]).resolve())}
+    return task
+
+
+def clip_file(name: str) -> Path:
+    """Where a named clip is: pybullet's data files, found without running any of pybullet's code."""
+    found = importlib.util.find_spec("pybullet_data")
+    if found is None or not found.submodule_search_locations:
+        raise UserError(
+            f"task.imitate: {name!r} is one of the clips in pybullet's data files, which are not installed; "
+            "install them with: pip install 'choreograph[motion]'"
+        )
+    return Path(list(found.submodule_search_locations)[0]) / "data" / "motions" / f"humanoid3d_{name}.txt"
+
+
+def _read(path: Path, limit: int, what: str) -> str:
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read the {what}: {getattr(exc, 'strerror', None) or exc}") from None
+    if len(text) > limit:
+        raise UserError(f"{path}: the {what} has {len(text)} characters; at most {limit} travel in a job")
+    return text
+
+
+def resolve(task: str | ImitateConfig) -> TaskSpec:
+    """The task as jobs carry it, checked by building it; raises UserError."""
+    if isinstance(task, str):
+        return task
+    return _resolve(task.model_dump_json())
+
+
+@cache
+def _resolve(config_json: str) -> ImitateSpec:
+    config = ImitateConfig.model_validate_json(config_json)
+    path = clip_file(config.imitate) if config.imitate in NAMED else Path(config.imitate)
+    if not path.exists() and not path.suffix:
+        hint = difflib.get_close_matches(path.name, NAMED, n=1)
+        raise UserError(
+            f"task.imitate: {path.name!r} is neither a clip file nor a named clip; expected one of: "
+            f"{', '.join(NAMED)}{f'; did you mean {hint[0]!r}?' if hint else ''}"
+        )
+    clip_text = _read(path, MAX_CLIP_CHARS, "clip")
+    if isinstance(config.character, CharacterFile):
+        xml_path = Path(config.character.xml)
+        character, xml = str(xml_path), _read(xml_path, MAX_XML_CHARS, "character model")
+        joints, effectors = config.character.joints, tuple(config.character.end_effectors)
+    else:
+        character, xml = "humanoid", humanoid_xml()
+        joints, effectors = {name: name for name, _ in JOINTS}, HUMANOID_END_EFFECTORS
+    options = config.model_dump(exclude={"imitate", "character"})
+    spec = ImitateSpec(
+        **options,
+        clip=config.imitate,
+        clip_text=clip_text,
+        character=character,
+        character_xml=xml,
+        joints=tuple(joints.items()),
+        end_effectors=effectors,
+    )
+    try:
+        task_info(spec)
+    except ClipError as exc:
+        raise UserError(f"task.imitate: {exc}") from None
+    except CharacterError as exc:
+        raise UserError(f"task.character: {exc}") from None
+    return spec

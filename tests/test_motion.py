@@ -1,0 +1,274 @@
+"""Motion imitation: clips, the humanoid, the tracking task, and tracking tasks in sweeps."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from orchestrator.imitation import ImitateConfig, clip_file, resolve
+from tests.conftest import read_metrics, run_cli
+from tests.test_resume import write
+from workers.contract import wire
+from workers.contract.kinds import Evaluate
+from workers.contract.motion import ImitateSpec
+from workers.contract.policies import LinearPolicy
+from workers.contract.tasks import Task
+from workers.motion.clip import FRAME_WIDTH, JOINTS, ClipError, parse
+from workers.motion.imitate import Imitation
+
+# DeepMimic's humanoid, Y-up: each joint's offset from its parent's (pybullet's humanoid.urdf,
+# which is 4 times larger), the root first; the wrists are fixed.
+SKELETON = {
+    "chest": ("root", (0, 0.236151, 0)),
+    "neck": ("chest", (0, 0.223894, 0)),
+    "right_hip": ("root", (0, 0, 0.084887)),
+    "right_knee": ("right_hip", (0, -0.421546, 0)),
+    "right_ankle": ("right_knee", (0, -0.40987, 0)),
+    "right_shoulder": ("chest", (-0.02405, 0.2435, 0.18311)),
+    "right_elbow": ("right_shoulder", (0, -0.274788, 0)),
+    "right_wrist": ("right_elbow", (0, -0.258947, 0)),
+    "left_hip": ("root", (0, 0, -0.084887)),
+    "left_knee": ("left_hip", (0, -0.421546, 0)),
+    "left_ankle": ("left_knee", (0, -0.40987, 0)),
+    "left_shoulder": ("chest", (-0.02405, 0.2435, -0.18311)),
+    "left_elbow": ("left_shoulder", (0, -0.274788, 0)),
+    "left_wrist": ("left_elbow", (0, -0.258947, 0)),
+}
+BODY_OF = {
+    "root": "pelvis", "chest": "torso", "neck": "head", "right_hip": "right_thigh", "right_knee": "right_shin",
+    "right_ankle": "right_foot", "right_shoulder": "right_upper_arm", "right_elbow": "right_forearm",
+    "right_wrist": "right_hand", "left_hip": "left_thigh", "left_knee": "left_shin", "left_ankle": "left_foot",
+    "left_shoulder": "left_upper_arm", "left_elbow": "left_forearm", "left_wrist": "left_hand",
+}  # fmt: skip
+
+
+def humanoid_task(clip: str = "walk", **options) -> Imitation:
+    spec = resolve(ImitateConfig(imitate=clip, **options))
+    assert isinstance(spec, ImitateSpec)
+    env = Task(spec).env
+    assert isinstance(env, Imitation)
+    return env
+
+
+def frame(dt=0.5, root=(0.0, 0.9, 0.0), root_quat=(1.0, 0.0, 0.0, 0.0), joints=None) -> list[float]:
+    values = {name: [1.0, 0.0, 0.0, 0.0] if width == 4 else [0.0] for name, width in JOINTS} | (joints or {})
+    return [dt, *root, *root_quat, *(v for name, _ in JOINTS for v in values[name])]
+
+
+def clip_text(frames, loop="none") -> str:
+    return json.dumps({"Loop": loop, "Frames": frames})
+
+
+def test_clip_loader_turns_deepmimic_frames_z_up():
+    s = np.sqrt(0.5)
+    frames = [
+        frame(0.5, root=(1.0, 2.0, 3.0), joints={"chest": [s, 0, 0, s], "right_knee": [-0.4]}),
+        # a non-unit quaternion within DeepMimic's slack is normalized, as DeepMimic does
+        frame(0.0, root=(3.0, 2.0, 1.0), root_quat=(0.0, 0.0, 0.9, 0.0), joints={"right_knee": [-1.2]}),
+    ]
+    clip = parse(clip_text(frames), "hand.txt")
+    assert clip.duration == 0.5 and not clip.loop
+    # DeepMimic's (x, y, z) is MuJoCo's (x, -z, y): up is +z, DeepMimic's right (+z) is -y
+    np.testing.assert_allclose(clip.root_pos, [[1.0, -3.0, 2.0], [3.0, -1.0, 2.0]])
+    # a half turn about DeepMimic's up axis (y) is a half turn about MuJoCo's z
+    np.testing.assert_allclose(clip.quats[1, 0], [0.0, 0.0, 0.0, 1.0])
+    # a quarter turn about DeepMimic's z (w first) is one about MuJoCo's -y
+    np.testing.assert_allclose(clip.quats[0, 1], [s, 0.0, -s, 0.0])
+    middle = clip.pose(0.25)
+    np.testing.assert_allclose(middle.root_pos, [2.0, -2.0, 2.0])
+    np.testing.assert_allclose(middle.angles[0], -0.8)  # the right knee, halfway
+    np.testing.assert_allclose(middle.quats[0], [np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])  # slerp
+
+
+@pytest.mark.parametrize(
+    ("frames", "expected"),
+    [
+        ([frame(), frame()[:-1]], f"frame 1: expected {FRAME_WIDTH} numbers, got {FRAME_WIDTH - 1}"),
+        ([frame(), frame(joints={"neck": [0.2, 0.0, 0.0, 0.0]})], "frame 1: the neck quaternion has norm 0.2"),
+        ([frame(root=(0.0, float("nan"), 0.0)), frame()], "frame 0: every entry must be a finite number"),
+        ([frame()], "a clip needs at least 2 frames, got 1"),
+        ([frame(0.5), frame(0.0), frame()], "frame 1: dt must be positive, got 0.0"),
+    ],
+)
+def test_malformed_clips_are_refused_naming_the_frame(frames, expected):
+    with pytest.raises(ClipError, match=expected):
+        parse(clip_text(frames), "bad.txt")
+
+
+def test_forward_kinematics_puts_bodies_where_the_clip_says():
+    """Chain DeepMimic's joint rotations over its own Y-up skeleton, straight from the clip file's
+    numbers, and compare with where MuJoCo puts the humanoid's bodies at that frame."""
+    raw = json.loads(clip_file("walk").read_text())["Frames"]
+    env = humanoid_task("walk")
+    for k in (0, 7, 20):
+        values, at = raw[k], 8
+        local = {}
+        for name, width in JOINTS:
+            part = values[at : at + width]
+            local[name] = part / np.linalg.norm(part) if width == 4 else part[0]
+            at += width
+        world = {"root": (np.array(values[1:4]), _matrix(np.array(values[4:8]) / np.linalg.norm(values[4:8])))}
+        for name, (parent, offset) in SKELETON.items():
+            position, rotation = world[parent]
+            joint = local.get(name, 0.0)
+            own = _matrix(joint) if np.ndim(joint) else _about_z(joint)
+            world[name] = (position + rotation @ np.array(offset), rotation @ own)
+        env.set_reference(env.data, float(env.clip.times[k]))
+        for joint, (position, _) in world.items():
+            x, y, z = position
+            body = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, BODY_OF[joint])
+            np.testing.assert_allclose(env.data.xpos[body], [x, -z, y], atol=1e-9, err_msg=f"frame {k} {joint}")
+
+
+def _matrix(q) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, dtype=np.float64))
+    return out.reshape(3, 3)
+
+
+def _about_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_playing_the_reference_gets_the_maximal_reward_at_every_step():
+    env = humanoid_task("walk")
+    env.reset(seed=3)
+    for _ in range(2 * env.max_episode_steps // 10):  # past the end of a cycle
+        t = env.data.time + env.dt
+        env.set_reference(env.data, t)
+        env.set_reference(env.ghost, t)
+        assert env.reward() == pytest.approx(1.0, abs=1e-12)
+        assert np.allclose(env.errors, 0.0, atol=1e-7)
+    env.data.qpos[0] += 0.05  # the root 5 cm off: less
+    assert env.reward() < 0.999
+
+
+def test_reference_state_initialization_is_seeded():
+    env = humanoid_task("walk")
+    starts = []
+    for seed in (4, 4, 5):
+        obs, _ = env.reset(seed=seed)
+        starts.append((env.data.time, env.data.qpos.copy(), obs))
+    assert starts[0][0] == starts[1][0] and np.array_equal(starts[0][1], starts[1][1])
+    assert np.array_equal(starts[0][2], starts[1][2])
+    assert starts[0][0] != starts[2][0]
+    assert 0.0 <= starts[2][0] < env.clip.duration
+    # the character starts in the clip's pose: the reward of standing still there is near 1
+    env.reset(seed=4)
+    env.set_reference(env.ghost, env.data.time)
+    assert env.reward() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_early_termination_fires_for_the_head_and_not_for_a_foot():
+    env = humanoid_task("walk")
+    env.set_reference(env.data, 0.0)
+    mujoco.mj_forward(env.model, env.data)
+    foot = {mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("right_foot", "left_foot")}
+    touching = {int(env.model.geom_bodyid[g]) for g in env.data.contact.geom[: env.data.ncon].ravel()}
+    assert touching & foot and not env.fallen()  # standing: a foot on the ground is allowed
+    head = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, "head")
+    env.data.qpos[0:7] = [0.0, 0.0, 0.08, np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]  # lying on its face
+    mujoco.mj_forward(env.model, env.data)
+    touching = {int(env.model.geom_bodyid[g]) for g in env.data.contact.geom[: env.data.ncon].ravel()}
+    assert head in touching and env.fallen()
+    _, _, terminated, _, _ = env.step(np.zeros(env.act_dim))
+    assert terminated
+    assert not humanoid_task("crawl").early_termination  # switched off for crawling and rolling clips
+    assert humanoid_task("crawl", early_termination=True).early_termination
+
+
+def test_an_imitation_task_travels_whole_in_a_job():
+    spec = resolve(ImitateConfig(imitate="spinkick", episode_seconds=3.0))
+    assert isinstance(spec, ImitateSpec)
+    env = Task(spec)
+    request = Evaluate(
+        params=np.zeros(env.info.obs_dim * env.info.act_dim + env.info.act_dim),
+        obs_mean=np.zeros(env.info.obs_dim),
+        obs_std=np.ones(env.info.obs_dim),
+        obs_clip=0.0,
+        seeds=np.array([1, 2], dtype=np.int64),
+    )
+    job = wire.Job(job_id="t/i0/0-1", task=spec, policy=LinearPolicy(), requests=(request,))
+    decoded = wire.decode(wire.encode(job), wire.Job)
+    assert decoded.task == spec and decoded.task.clip_text == clip_file("spinkick").read_text()
+
+
+IMITATE_ARS = {
+    "name": "walk-ars",
+    "algorithm": "ars",
+    "task": {"imitate": "walk", "episode_seconds": 2.0},
+    "seeds": [0],
+    "budget": {"iterations": 3},
+    "params": {"directions": 3},
+}
+
+
+def test_an_imitation_sweep_gives_the_same_numbers_on_one_worker_and_two(tmp_path):
+    path = write(tmp_path, IMITATE_ARS)
+    runs = {}
+    for workers in ("1", "2"):
+        result = run_cli("run", str(path), "--workers", workers, "--run-dir", str(tmp_path / workers))
+        assert result.returncode == 0, result.stdout + result.stderr
+        runs[workers] = read_metrics(tmp_path / workers)
+    assert runs["1"] == runs["2"]
+    assert runs["1"]["c0-s0"][-1]["episodes"] == 18
+
+
+def test_bad_clips_and_characters_exit_2_naming_the_frame_or_joint(tmp_path):
+    (tmp_path / "short.txt").write_text(clip_text([frame(), frame()[:-3]]))
+    (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body></mujoco>")
+    cases = {
+        "clip": ({"imitate": "short.txt"}, "short.txt: frame 1: expected 44 numbers, got 41"),
+        "model": (
+            {"imitate": "walk", "character": {"xml": "broken.xml", "joints": {"chest": "chest"}}},
+            "broken.xml: the model does not load",
+        ),
+        "model joint": (
+            {"imitate": "walk", "character": {"xml": str(_humanoid_copy(tmp_path)), "joints": {"chest": "abdomen"}}},
+            "joints: chest: the model has no joint 'abdomen'",
+        ),
+        "clip joint": (
+            {"imitate": "walk", "character": {"xml": str(_humanoid_copy(tmp_path)), "joints": {"tail": "chest"}}},
+            "joints: 'tail' is not a joint of DeepMimic's clips",
+        ),
+    }
+    for name, (task, expected) in cases.items():
+        path = write(tmp_path, {**IMITATE_ARS, "task": task})
+        result = run_cli("run", str(path), "--run-dir", str(tmp_path / "never"))
+        assert result.returncode == 2, (name, result.stdout + result.stderr)
+        assert expected in " ".join(result.stdout.split()), (name, result.stdout)
+        assert "sweep.yaml:3" in result.stdout, name  # the task's line
+        assert not (tmp_path / "never").exists()
+
+
+def _humanoid_copy(folder):
+    from workers.motion.character import humanoid_xml
+
+    path = folder / "me.xml"
+    path.write_text(humanoid_xml())
+    return path
+
+
+def test_clip_show_records_the_clip_played_on_the_humanoid(tmp_path):
+    from tests.test_dashboard import Recording
+
+    out = tmp_path / "walk.rrd"
+    result = run_cli("clip", "show", "walk", "--save", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    frames = int(result.stdout.split(" frames")[0].rsplit(" ", 1)[1])
+    recording = Recording(out)
+    env = humanoid_task("walk")
+    assert frames == len(np.arange(0.0, 3 * env.clip.duration + 1e-9, env.dt))  # three cycles of a looping clip
+    assert recording.rows["/motion/clip/head"] == frames
+    env.set_reference(env.data, 10 * env.dt)
+    heads = np.reshape(recording.columns["/motion/clip/head:Transform3D:translation"], (frames, 3))
+    np.testing.assert_allclose(
+        heads[10], env.data.xpos[mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, "head")], atol=1e-5
+    )
+    assert len([p for p in recording.static if p.startswith("/motion/clip/")]) >= env.model.ngeom
+    bad = run_cli("clip", "show", "walk", "--joints", "chest=abdomen", "--save", str(out))
+    assert bad.returncode == 2 and "--joints maps the joints of a --character" in bad.stdout

@@ -1,0 +1,1 @@
+"""Motion imitation: DeepMimic clips, characters that track them, and the tracking task."""

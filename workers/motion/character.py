@@ -1,0 +1,127 @@
+"""Characters: an MJCF model, which of its joints play DeepMimic's joints, and their PD actuators.
+
+choreograph's own humanoid (humanoid.xml) has DeepMimic's skeleton and joint names. A user's
+model names its joints as it likes; a joint map says which of its joints plays each of DeepMimic's
+(the clip's) joints. Every mapped joint gets position actuators, DeepMimic's PD gains by default: a
+hinge one, a ball joint three, on the components of its rotation vector (MuJoCo measures a ball
+joint's actuator length as the rotation vector's component along the gear axis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+
+import mujoco
+import numpy as np
+
+from workers.motion.clip import JOINTS
+
+WIDTHS = dict(JOINTS)
+
+# DeepMimic's PD gains (kp; kd = kp / 10), from its humanoid3d character.
+GAINS = {
+    "chest": 1000.0, "neck": 100.0, "right_hip": 500.0, "right_knee": 500.0, "right_ankle": 400.0,
+    "right_shoulder": 400.0, "right_elbow": 300.0, "left_hip": 500.0, "left_knee": 500.0, "left_ankle": 400.0,
+    "left_shoulder": 400.0, "left_elbow": 300.0,
+}  # fmt: skip
+
+# DeepMimic's pose and velocity weights per joint (its root has 0.20833; the fixed wrists 0).
+JOINT_WEIGHTS = {
+    "chest": 0.10416, "neck": 0.0625, "right_hip": 0.10416, "right_knee": 0.0625, "right_ankle": 0.041667,
+    "right_shoulder": 0.0625, "right_elbow": 0.0416, "left_hip": 0.10416, "left_knee": 0.0625,
+    "left_ankle": 0.0416, "left_shoulder": 0.0625, "left_elbow": 0.0416,
+}  # fmt: skip
+ROOT_WEIGHT = 0.20833
+
+HUMANOID_END_EFFECTORS = ("right_foot", "right_hand", "left_foot", "left_hand")
+
+
+class CharacterError(ValueError):
+    """A model or joint map that cannot be used; the message names the joint or body at fault."""
+
+
+def humanoid_xml() -> str:
+    return resources.files("workers.motion").joinpath("humanoid.xml").read_text()
+
+
+@dataclass(frozen=True)
+class Character:
+    model: mujoco.MjModel
+    joints: tuple[str, ...]  # DeepMimic's joints this character plays, in DeepMimic's order
+    qpos_adr: dict[str, int]
+    dof_adr: dict[str, int]
+    ctrl_adr: dict[str, int]  # the first of the joint's actuators
+    root_body: int
+    end_effectors: np.ndarray  # body ids
+    feet: np.ndarray  # body ids of the bodies allowed to touch the ground (and their descendants)
+    floor_geoms: np.ndarray  # geom ids of the ground
+
+
+def build(xml: str, joint_map: dict[str, str], end_effectors: tuple[str, ...], source: str) -> Character:
+    """Compile `xml` with PD actuators for the mapped joints; raises CharacterError."""
+    try:
+        spec = mujoco.MjSpec.from_string(xml)
+        bare = spec.compile()
+    except Exception as exc:  # mujoco raises ValueError for XML and compile errors alike
+        raise CharacterError(f"{source}: the model does not load: {exc}") from None
+    for clip_joint, model_joint in joint_map.items():
+        if clip_joint not in WIDTHS:
+            raise CharacterError(
+                f"{source}: joints: {clip_joint!r} is not a joint of DeepMimic's clips; expected one of: "
+                f"{', '.join(WIDTHS)}"
+            )
+        jid = mujoco.mj_name2id(bare, mujoco.mjtObj.mjOBJ_JOINT, model_joint)
+        if jid < 0:
+            raise CharacterError(f"{source}: joints: {clip_joint}: the model has no joint {model_joint!r}")
+        want = mujoco.mjtJoint.mjJNT_BALL if WIDTHS[clip_joint] == 4 else mujoco.mjtJoint.mjJNT_HINGE
+        if bare.jnt_type[jid] != want:
+            kind = "ball" if WIDTHS[clip_joint] == 4 else "hinge"
+            raise CharacterError(f"{source}: joints: {clip_joint}: {model_joint!r} must be a {kind} joint")
+    if bare.njnt == 0 or bare.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
+        raise CharacterError(f"{source}: the model's first joint must be the root's free joint")
+    for clip_joint, model_joint in joint_map.items():
+        kp = GAINS[clip_joint]
+        gears = np.eye(3) if WIDTHS[clip_joint] == 4 else np.ones((1, 1))
+        for axis, gear in enumerate(gears):
+            actuator = spec.add_actuator()
+            actuator.name = f"{clip_joint}_{axis}"
+            actuator.target = model_joint
+            actuator.trntype = mujoco.mjtTrn.mjTRN_JOINT
+            actuator.gear = [*gear, *[0.0] * (6 - len(gear))]
+            actuator.set_to_position(kp=kp, kv=kp / 10)
+    model = spec.compile()
+    ordered = tuple(name for name, _ in JOINTS if name in joint_map)
+    qpos_adr, dof_adr, ctrl_adr = {}, {}, {}
+    for name in ordered:
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint_map[name])
+        qpos_adr[name], dof_adr[name] = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
+        ctrl_adr[name] = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}_0")
+    root_body = int(model.jnt_bodyid[0])
+    feet = [model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint_map[j])] for j in
+            ("right_ankle", "left_ankle") if j in joint_map]  # fmt: skip
+    return Character(
+        model=model,
+        joints=ordered,
+        qpos_adr=qpos_adr,
+        dof_adr=dof_adr,
+        ctrl_adr=ctrl_adr,
+        root_body=root_body,
+        end_effectors=np.array([_body(model, name, source) for name in end_effectors], dtype=np.int64),
+        feet=_subtrees(model, feet),
+        floor_geoms=np.flatnonzero(model.geom_bodyid == 0),
+    )
+
+
+def _body(model: mujoco.MjModel, name: str, source: str) -> int:
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+    if bid < 0:
+        raise CharacterError(f"{source}: end_effectors: the model has no body {name!r}")
+    return bid
+
+
+def _subtrees(model: mujoco.MjModel, roots: list[int]) -> np.ndarray:
+    inside = np.zeros(model.nbody, dtype=bool)
+    for body in range(model.nbody):  # parents come before their children
+        inside[body] = body in roots or (body > 0 and inside[model.body_parentid[body]])
+    return np.flatnonzero(inside)

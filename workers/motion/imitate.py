@@ -1,0 +1,223 @@
+"""The tracking task: a character follows a clip under PD control, rewarded as in DeepMimic.
+
+The clip's time is the simulation's own clock (`data.time`), so MuJoCo's integration state is the
+whole state of an episode: a slot's state that travels between workers carries its place in the
+clip. A second MjData, the ghost, holds the reference pose at the current time; rewards, tracking
+errors and the dashboard's ghost character all read it.
+
+Actions are offsets to PD targets: the targets are the reference pose at the end of the control
+step (a rotation vector per ball joint, an angle per hinge) plus the action, so a zero action
+tracks the clip with PD control alone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from workers.contract.motion import ImitateOptions, ImitateSpec
+from workers.motion import rotations
+from workers.motion.character import JOINT_WEIGHTS, ROOT_WEIGHT, Character, build
+from workers.motion.clip import BALLS, HINGES, Clip, Pose, parse
+
+ACTION_BOUND = 1.0  # radians of offset per target component
+NO_EARLY_TERMINATION = ("crawl", "roll", "getup_faceup", "getup_facedown")
+
+
+class Imitation:
+    def __init__(self, clip: Clip, character: Character, options: ImitateOptions, clip_name: str):
+        self.clip, self.character, self.options = clip, character, options
+        self.model = model = character.model
+        self.data, self.ghost = mujoco.MjData(model), mujoco.MjData(model)
+        self.substeps = max(1, round(1.0 / (options.control_hz * model.opt.timestep)))
+        self.dt = self.substeps * model.opt.timestep
+        if clip.loop:
+            self.max_episode_steps = max(1, math.ceil(options.episode_seconds / self.dt))
+        else:
+            self.max_episode_steps = max(1, math.floor(clip.duration / self.dt + 1e-9))
+        early = options.early_termination
+        self.early_termination = clip_name not in NO_EARLY_TERMINATION if early is None else early
+        balls = [i for i, name in enumerate(BALLS) if name in character.joints]
+        hinges = [i for i, name in enumerate(HINGES) if name in character.joints]
+        self._clip_quats = np.array([0, *(1 + i for i in balls)])  # the root first
+        self._clip_angles = np.array(hinges, dtype=np.int64)
+        ball_names, hinge_names = [BALLS[i] for i in balls], [HINGES[i] for i in hinges]
+        adr, dof, ctrl = character.qpos_adr, character.dof_adr, character.ctrl_adr
+        self._quat_qpos = np.array([np.arange(3, 7)] + [np.arange(adr[n], adr[n] + 4) for n in ball_names])
+        self._angle_qpos = np.array([adr[n] for n in hinge_names], dtype=np.int64)
+        self._ball_dofs = np.array([np.arange(dof[n], dof[n] + 3) for n in ball_names]).reshape(-1, 3)
+        self._hinge_dofs = np.array([dof[n] for n in hinge_names], dtype=np.int64)
+        self._ball_ctrl = np.array([np.arange(ctrl[n], ctrl[n] + 3) for n in ball_names]).reshape(-1, 3)
+        self._hinge_ctrl = np.array([ctrl[n] for n in hinge_names], dtype=np.int64)
+        self._ball_w = np.array([JOINT_WEIGHTS[n] for n in ball_names])
+        self._hinge_w = np.array([JOINT_WEIGHTS[n] for n in hinge_names])
+        self._frame_qpos, self._frame_qvel = self._frames()
+        self._forbidden = np.ones(model.ngeom, dtype=bool)
+        self._forbidden[np.isin(model.geom_bodyid, character.feet)] = False
+        self._floor = np.zeros(model.ngeom, dtype=bool)
+        self._floor[character.floor_geoms] = True
+        self._forbidden[self._floor] = False
+        self._bodies = np.arange(1, model.nbody)
+        self.act_dim = model.nu
+        self.obs_dim = len(self.observation())
+        self.errors = np.zeros(3)  # the last step's joint-angle (rad), root (m) and end-effector (m) errors
+
+    # -- the reference ----------------------------------------------------------------------------
+
+    def _frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each frame's qpos, and the velocity that carries it to the next frame (DeepMimic's
+        finite differences), in MuJoCo's layouts."""
+        clip, model = self.clip, self.model
+        qpos = np.tile(model.qpos0, (len(clip.times), 1))
+        qpos[:, 0:3] = clip.root_pos
+        qpos[:, self._quat_qpos] = clip.quats[:, self._clip_quats]
+        qpos[:, self._angle_qpos] = clip.angles[:, self._clip_angles]
+        qvel = np.zeros((len(clip.times), model.nv))
+        for i in range(len(clip.times) - 1):
+            dt = clip.times[i + 1] - clip.times[i]
+            mujoco.mj_differentiatePos(model, qvel[i], dt, qpos[i], qpos[i + 1])
+        qvel[-1] = qvel[-2] if clip.loop else 0.0
+        return qpos, qvel
+
+    def set_reference(self, data: mujoco.MjData, t: float, pose: Pose | None = None) -> None:
+        """Put `data` in the clip's state at time t (`pose`: the clip's pose there, if known):
+        positions interpolated, velocities those of the frame interval; kinematics computed."""
+        pose = pose or self.clip.pose(t)
+        data.qpos[:] = self._frame_qpos[pose.frame]
+        data.qpos[0:3] = pose.root_pos
+        data.qpos[self._quat_qpos] = pose.quats[self._clip_quats]
+        data.qpos[self._angle_qpos] = pose.angles[self._clip_angles]
+        data.qvel[:] = self._frame_qvel[pose.frame] if (self.clip.loop or t < self.clip.duration) else 0.0
+        data.time = t
+        self._kinematics(data)
+
+    def targets(self, pose: Pose) -> np.ndarray:
+        """PD targets of a reference pose, in actuator order."""
+        ctrl = np.empty(self.act_dim)
+        ctrl[self._ball_ctrl] = rotations.rotvec(pose.quats[self._clip_quats[1:]])
+        ctrl[self._hinge_ctrl] = pose.angles[self._clip_angles]
+        return ctrl
+
+    def _kinematics(self, data: mujoco.MjData) -> None:
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_comPos(self.model, data)
+        mujoco.mj_comVel(self.model, data)
+        mujoco.mj_subtreeVel(self.model, data)
+
+    # -- the environment ----------------------------------------------------------------------------
+
+    def start_time(self, seed: int) -> float:
+        if not self.options.reference_init:
+            return 0.0
+        span = self.clip.duration if self.clip.loop else self.clip.duration - self.dt
+        return float(np.random.default_rng(seed).uniform(0.0, max(span, 0.0)))
+
+    def reset(self, seed: int) -> tuple[np.ndarray, dict]:
+        mujoco.mj_resetData(self.model, self.data)
+        self.set_reference(self.data, self.start_time(seed))
+        mujoco.mj_forward(self.model, self.data)
+        self.set_reference(self.ghost, self.data.time)
+        return self.observation(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        data = self.data
+        end = data.time + self.dt
+        pose = self.clip.pose(end)
+        data.ctrl[:] = self.targets(pose) + action
+        mujoco.mj_step(self.model, data, nstep=self.substeps)
+        self._kinematics(data)
+        self.set_reference(self.ghost, end, pose)
+        reward = self.reward()
+        finite = bool(np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all())
+        terminated = not finite or (self.early_termination and self.fallen())
+        truncated = not self.clip.loop and data.time + self.dt > self.clip.duration + 1e-9
+        return self.observation(), reward if finite else 0.0, terminated, truncated and not terminated, {}
+
+    def close(self) -> None:
+        pass
+
+    def fallen(self) -> bool:
+        """Whether a body other than the feet touches the ground."""
+        contacts = self.data.contact.geom[: self.data.ncon]
+        if not len(contacts):
+            return False
+        a, b = contacts[:, 0], contacts[:, 1]
+        return bool(np.any((self._floor[a] & self._forbidden[b]) | (self._floor[b] & self._forbidden[a])))
+
+    def observation(self) -> np.ndarray:
+        """The root's height; every body's position (but the root's), rotation (two axes of its
+        frame), linear and angular velocity relative to the root in its heading frame; the phase."""
+        data, root = self.data, self.character.root_body
+        yaw = rotations.heading(data.xquat[root])
+        c, s = math.cos(yaw), math.sin(yaw)
+        to_heading = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        bodies = self._bodies
+        xpos = data.xpos[bodies]
+        rel = (xpos - data.xpos[root]) @ to_heading.T
+        frames = to_heading @ data.xmat[bodies].reshape(-1, 3, 3)
+        omega, v_com = data.cvel[bodies, :3], data.cvel[bodies, 3:]
+        velocity = v_com + np.cross(omega, xpos - data.subtree_com[self.model.body_rootid[bodies]])
+        phase = 2.0 * math.pi * self.phase(data.time)
+        return np.concatenate(
+            [
+                [data.xpos[root, 2]],
+                rel[bodies != root].ravel(),
+                frames[:, :, 0].ravel(),
+                frames[:, :, 2].ravel(),
+                (velocity @ to_heading.T).ravel(),
+                (omega @ to_heading.T).ravel(),
+                [math.sin(phase), math.cos(phase)],
+            ]
+        )
+
+    def phase(self, t: float) -> float:
+        """Where in the clip time t falls, from 0 to 1."""
+        duration = self.clip.duration
+        return (t % duration) / duration if self.clip.loop else min(t / duration, 1.0)
+
+    # -- the reward ---------------------------------------------------------------------------------
+
+    def reward(self) -> float:
+        """DeepMimic's tracking reward between the character (data) and the reference (ghost); 1
+        when they agree."""
+        sim, ref, w = self.data, self.ghost, self.options.reward
+        quat_angles = rotations.angle_between(sim.qpos[self._quat_qpos], ref.qpos[self._quat_qpos])
+        hinge_err = sim.qpos[self._angle_qpos] - ref.qpos[self._angle_qpos]
+        root_angle = quat_angles[0]
+        pose_err = ROOT_WEIGHT * root_angle**2 + self._ball_w @ quat_angles[1:] ** 2 + self._hinge_w @ hinge_err**2
+        dv = sim.qvel - ref.qvel
+        vel_err = (
+            ROOT_WEIGHT * dv[3:6] @ dv[3:6]
+            + self._ball_w @ (dv[self._ball_dofs] ** 2).sum(axis=1)
+            + self._hinge_w @ dv[self._hinge_dofs] ** 2
+        )
+        ee = self.character.end_effectors
+        ee_dist = np.linalg.norm(sim.xpos[ee] - ref.xpos[ee], axis=1)
+        ee_err = float(np.mean(ee_dist**2)) if len(ee) else 0.0
+        root_dist = float(np.linalg.norm(sim.qpos[0:3] - ref.qpos[0:3]))
+        root_err = root_dist**2 + 0.1 * root_angle**2 + 0.01 * dv[0:3] @ dv[0:3] + 0.001 * dv[3:6] @ dv[3:6]
+        root = self.character.root_body
+        dcom = sim.subtree_linvel[root] - ref.subtree_linvel[root]
+        com_err = 0.1 * dcom @ dcom
+        terms = (
+            (w.pose_weight, w.pose_scale, pose_err),
+            (w.velocity_weight, w.velocity_scale, vel_err),
+            (w.end_effector_weight, w.end_effector_scale, ee_err),
+            (w.root_weight, w.root_scale, root_err),
+            (w.com_weight, w.com_scale, com_err),
+        )
+        total = sum(weight for weight, _, _ in terms)
+        angles = np.concatenate([quat_angles[1:], np.abs(hinge_err)])
+        self.errors = np.array([angles.mean() if len(angles) else 0.0, root_dist, ee_dist.mean() if len(ee) else 0.0])
+        if total == 0:
+            return 0.0
+        return float(sum(weight * math.exp(-scale * err) for weight, scale, err in terms) / total)
+
+
+def from_spec(spec: ImitateSpec) -> Imitation:
+    """The task a spec describes; raises ClipError or CharacterError naming what is wrong."""
+    motion = parse(spec.clip_text, spec.clip)
+    body = build(spec.character_xml, dict(spec.joints), spec.end_effectors, spec.character)
+    return Imitation(motion, body, spec, spec.clip)
