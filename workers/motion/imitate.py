@@ -2,8 +2,8 @@
 
 The clip's time is the simulation's own clock (`data.time`), so MuJoCo's integration state is the
 whole state of an episode: a slot's state that travels between workers carries its place in the
-clip. A second MjData, the ghost, holds the reference pose at the current time; rewards, tracking
-errors and the dashboard's ghost character all read it.
+clip. A second MjData, the ghost, holds the reference pose at the current time; the reward and the
+tracking errors compare the two.
 
 Actions are offsets to PD targets: the targets are the reference pose at the end of the control
 step (a rotation vector per ball joint, an angle per hinge) plus the action, so a zero action
