@@ -9,7 +9,7 @@ import socket
 import sys
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from workers.threads import pin_single_thread
 
@@ -19,6 +19,9 @@ from pydantic import ValidationError  # noqa: E402
 from rich.console import Console  # noqa: E402
 
 from orchestrator.errors import UserError  # noqa: E402
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 console = Console(width=None if sys.stdout.isatty() else 140)  # log files get whole table rows
 
@@ -75,18 +78,14 @@ def main(argv: list[str] | None = None) -> int:
         "--iteration", type=_non_negative, help="its best policy as of this iteration (default: the last)"
     )
     replay.add_argument("--seed", type=_non_negative, default=0, help="the episode's reset seed (default 0)")
-    shown = replay.add_mutually_exclusive_group()
-    shown.add_argument("--serve-web", type=_port, nargs="?", const=9090, metavar="PORT", help="serve the web viewer")
-    shown.add_argument("--save", type=Path, metavar="FILE.rrd", help="write the recording to a file, show nothing")
+    _showing_flags(replay)
 
     clip = commands.add_parser("clip", help="motion clips").add_subparsers(dest="clip_command", required=True)
     show = clip.add_parser("show", help="play a clip kinematically on a character, to check it and a joint map")
     show.add_argument("clip", help="a clip name (walk, run, ...) or a DeepMimic clip file")
     show.add_argument("--character", metavar="XML", help="an MJCF model (default: choreograph's humanoid)")
     show.add_argument("--joints", metavar="MAP", help="with --character: chest=abdomen,neck=head,...")
-    shown = show.add_mutually_exclusive_group()
-    shown.add_argument("--serve-web", type=_port, nargs="?", const=9090, metavar="PORT", help="serve the web viewer")
-    shown.add_argument("--save", type=Path, metavar="FILE.rrd", help="write the recording to a file, show nothing")
+    _showing_flags(show)
 
     args = parser.parse_args(argv)
     try:
@@ -417,18 +416,10 @@ def _dashboard(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    import rerun as rr
-
     from orchestrator import replay
-    from orchestrator.dashboard import APP_IDS, Live
 
     config, job = replay.motion_job(args.run_dir, args.trial, args.iteration, args.seed)
-    rec = rr.RecordingStream(APP_IDS["motion"], recording_id=f"replay-{args.trial}-{args.iteration}-{args.seed}")
-    if args.save is not None:
-        sinks = [rr.FileSink(args.save)]
-    else:
-        [sinks] = Live(viewer=args.serve_web is None, serve_web=args.serve_web).sinks(1)
-    rec.set_sinks(*sinks)
+    rec = _motion_recording(args, f"replay-{args.trial}-{args.iteration}-{args.seed}")
     motion = replay.record(config, job, rec)
     rec.flush(timeout_sec=10.0)
     console.print(
@@ -436,22 +427,12 @@ def _replay(args: argparse.Namespace) -> int:
         f" policy, seed {args.seed}): {len(motion.xpos) - 1} steps, return {motion.episode_return:.1f}",
         highlight=False,
     )
-    if args.serve_web is not None:
-        console.print("serving the replay; Ctrl-C to stop", highlight=False)
-        try:
-            while True:
-                time.sleep(1)
-        except KeyboardInterrupt:
-            pass
-    rec.disconnect()
+    _serve_until_stopped(args, rec, "the replay")
     return 0
 
 
 def _clip_show(args: argparse.Namespace) -> int:
-    import rerun as rr
-
     from orchestrator import imitation, replay
-    from orchestrator.dashboard import APP_IDS, Live
 
     task: dict[str, Any] = {"imitate": args.clip}
     if args.character is not None:
@@ -467,24 +448,44 @@ def _clip_show(args: argparse.Namespace) -> int:
         raise UserError(f"clip show: {exc.errors()[0]['msg']}") from None
     spec = imitation.resolve(config)
     assert not isinstance(spec, str)
-    rec = rr.RecordingStream(APP_IDS["motion"], recording_id=f"clip-{args.clip}")
+    rec = _motion_recording(args, f"clip-{args.clip}")
+    frames = replay.record_clip(spec, rec)
+    rec.flush(timeout_sec=10.0)
+    console.print(f"clip {args.clip} on {spec.character}: {frames} frames", highlight=False)
+    _serve_until_stopped(args, rec, "the clip")
+    return 0
+
+
+def _showing_flags(parser: argparse.ArgumentParser) -> None:
+    shown = parser.add_mutually_exclusive_group()
+    shown.add_argument("--serve-web", type=_port, nargs="?", const=9090, metavar="PORT", help="serve the web viewer")
+    shown.add_argument("--save", type=Path, metavar="FILE.rrd", help="write the recording to a file, show nothing")
+
+
+def _motion_recording(args: argparse.Namespace, recording_id: str) -> rr.RecordingStream:
+    """A motion recording going where `_showing_flags` say: a file, the web viewer or a native one."""
+    import rerun as rr
+
+    from orchestrator.dashboard import APP_IDS, Live
+
+    rec = rr.RecordingStream(APP_IDS["motion"], recording_id=recording_id)
     if args.save is not None:
         sinks = [rr.FileSink(args.save)]
     else:
         [sinks] = Live(viewer=args.serve_web is None, serve_web=args.serve_web).sinks(1)
     rec.set_sinks(*sinks)
-    frames = replay.record_clip(spec, rec)
-    rec.flush(timeout_sec=10.0)
-    console.print(f"clip {args.clip} on {spec.character}: {frames} frames", highlight=False)
+    return rec
+
+
+def _serve_until_stopped(args: argparse.Namespace, rec: rr.RecordingStream, what: str) -> None:
     if args.serve_web is not None:
-        console.print("serving the clip; Ctrl-C to stop", highlight=False)
+        console.print(f"serving {what}; Ctrl-C to stop", highlight=False)
         try:
             while True:
                 time.sleep(1)
         except KeyboardInterrupt:
             pass
     rec.disconnect()
-    return 0
 
 
 if __name__ == "__main__":

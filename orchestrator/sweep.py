@@ -258,19 +258,20 @@ def _anchor(raw: dict, base: Path) -> None:
         if not isinstance(axes, dict):
             continue
         for key, values in axes.items():
-            if key.split(".")[0] == "task" and isinstance(values, list):
-                *parents, leaf = key.split(".")
-                axes[key] = [_anchored(parents[1:], leaf, value, base) for value in values]
+            head, *inside = key.split(".")
+            if head == "task" and isinstance(values, list):
+                axes[key] = [_anchored(inside, value, base) for value in values]
 
 
-def _anchored(parents: list[str], leaf: str, value: Any, base: Path) -> Any:
-    if not parents and leaf == "task":
-        return imitation.anchor_paths(value, base)
-    if (parents, leaf) == ([], "imitate"):
-        return imitation.anchor_paths({"imitate": value}, base)["imitate"]
-    if (parents, leaf) == (["character"], "xml"):
-        return imitation.anchor_paths({"character": {"xml": value}}, base)["character"]["xml"]
-    return value
+def _anchored(inside: list[str], value: Any, base: Path) -> Any:
+    """A swept value of task.<inside>, anchored as part of a whole task."""
+    task = value
+    for name in reversed(inside):
+        task = {name: task}
+    task = imitation.anchor_paths(task, base)
+    for name in inside:
+        task = task[name]
+    return task
 
 
 def _short(value: Any) -> str:

@@ -16,6 +16,7 @@ from workers.contract.kinds import Evaluate
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import LinearPolicy
 from workers.contract.tasks import Task
+from workers.motion.character import humanoid_xml
 from workers.motion.clip import FRAME_WIDTH, JOINTS, ClipError, parse
 from workers.motion.imitate import Imitation
 
@@ -246,8 +247,6 @@ def test_bad_clips_and_characters_exit_2_naming_the_frame_or_joint(tmp_path):
 
 
 def _humanoid_copy(folder):
-    from workers.motion.character import humanoid_xml
-
     path = folder / "me.xml"
     path.write_text(humanoid_xml())
     return path

@@ -98,8 +98,8 @@ def build(xml: str, joint_map: dict[str, str], end_effectors: tuple[str, ...], s
         qpos_adr[name], dof_adr[name] = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
         ctrl_adr[name] = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}_0")
     root_body = int(model.jnt_bodyid[0])
-    feet = [model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint_map[j])] for j in
-            ("right_ankle", "left_ankle") if j in joint_map]  # fmt: skip
+    ankles = [joint_map[name] for name in ("right_ankle", "left_ankle") if name in joint_map]
+    feet = [int(model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in ankles]
     return Character(
         model=model,
         joints=ordered,

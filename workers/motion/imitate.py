@@ -60,6 +60,7 @@ class Imitation:
         self._floor[character.floor_geoms] = True
         self._forbidden[self._floor] = False
         self._bodies = np.arange(1, model.nbody)
+        self._not_root = self._bodies != character.root_body
         self.act_dim = model.nu
         self.obs_dim = len(self.observation())
         self.errors = np.zeros(3)  # the last step's joint-angle (rad), root (m) and end-effector (m) errors
@@ -94,8 +95,8 @@ class Imitation:
         self._kinematics(data)
 
     def targets(self, pose: Pose) -> np.ndarray:
-        """PD targets of a reference pose, in actuator order."""
-        ctrl = np.empty(self.act_dim)
+        """PD targets of a reference pose, in actuator order (0 for a model's own actuators)."""
+        ctrl = np.zeros(self.act_dim)
         ctrl[self._ball_ctrl] = rotations.rotvec(pose.quats[self._clip_quats[1:]])
         ctrl[self._hinge_ctrl] = pose.angles[self._clip_angles]
         return ctrl
@@ -163,7 +164,7 @@ class Imitation:
         return np.concatenate(
             [
                 [data.xpos[root, 2]],
-                rel[bodies != root].ravel(),
+                rel[self._not_root].ravel(),
                 frames[:, :, 0].ravel(),
                 frames[:, :, 2].ravel(),
                 (velocity @ to_heading.T).ravel(),
