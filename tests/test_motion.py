@@ -8,13 +8,15 @@ import mujoco
 import numpy as np
 import pytest
 
+from orchestrator.errors import UserError
 from orchestrator.imitation import ImitateConfig, clip_file, resolve
 from tests.conftest import read_metrics, run_cli
 from tests.test_resume import write
+from workers.collect import run_slot
 from workers.contract import wire
-from workers.contract.kinds import Evaluate
+from workers.contract.kinds import Evaluate, SlotState
 from workers.contract.motion import ImitateSpec
-from workers.contract.policies import LinearPolicy
+from workers.contract.policies import LinearPolicy, NumpyPolicy
 from workers.contract.tasks import Task
 from workers.motion.character import humanoid_xml
 from workers.motion.clip import FRAME_WIDTH, JOINTS, ClipError, parse
@@ -271,3 +273,97 @@ def test_clip_show_records_the_clip_played_on_the_humanoid(tmp_path):
     assert len([p for p in recording.static if p.startswith("/motion/clip/")]) >= env.model.ngeom
     bad = run_cli("clip", "show", "walk", "--joints", "chest=abdomen", "--save", str(out))
     assert bad.returncode == 2 and "--joints maps the joints of a --character" in bad.stdout
+
+
+def test_the_humanoid_has_deepmimic_s_gains_and_the_task_its_sizes():
+    env = humanoid_task("walk", episode_seconds=2.0)
+    assert (env.obs_dim, env.act_dim) == (225, 28)  # 8 ball joints x 3 + 4 hinges
+    chest = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_ACTUATOR, "chest_0")
+    assert env.model.actuator_gainprm[chest, 0] == 1000.0 and env.model.actuator_biasprm[chest, 2] == -100.0
+    assert env.substeps == 8 and env.dt == pytest.approx(1 / 30)  # 240 Hz physics, PD targets at 30 Hz
+    assert env.max_episode_steps == 60  # 2 s of a looping clip
+    # a zero action tracks the reference with PD control alone; offsets pull away from it
+    env.reset(seed=1)
+    _, tracked, *_ = env.step(np.zeros(env.act_dim))
+    env.reset(seed=1)
+    _, offset, *_ = env.step(np.ones(env.act_dim))
+    assert tracked > 0.9 and offset < tracked
+    # a looping clip repeats one cycle on: the root moves on by the cycle's displacement
+    t = 0.3
+    np.testing.assert_allclose(
+        env.clip.pose(env.clip.duration + t).root_pos, env.clip.pose(t).root_pos + env.clip.cycle_offset
+    )
+    assert humanoid_task("walk", reference_init=False).start_time(seed=5) == 0.0
+
+
+def test_a_clip_that_does_not_loop_ends_the_episode():
+    env = humanoid_task("kick", early_termination=False, reference_init=False)
+    assert not env.clip.loop
+    env.reset(seed=0)
+    for step in range(1, env.max_episode_steps + 1):
+        *_, terminated, truncated, _ = env.step(np.zeros(env.act_dim))
+        assert not terminated and truncated == (step == env.max_episode_steps)
+    assert env.max_episode_steps == int(env.clip.duration / env.dt)
+
+
+def test_reward_weights_are_the_task_s_to_set():
+    only_pose = {name: 0.0 for name in ("velocity_weight", "end_effector_weight", "root_weight", "com_weight")}
+    env = humanoid_task("walk", reward=only_pose)
+    env.set_reference(env.data, 0.5)
+    env.set_reference(env.ghost, 0.5)
+    env.data.qpos[0] += 0.05  # the root 5 cm off counts for nothing when only the pose is weighted
+    assert env.reward() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_a_slot_continues_on_another_worker_where_it_stopped():
+    """A PPO slot's physics state carries its place in the clip: two jobs of 20 steps, the second
+    on another copy of the task, equal one job of 40."""
+    spec = resolve(ImitateConfig(imitate="walk", episode_seconds=1.0))
+    first, second = Task(spec), Task(spec)
+    info = first.info
+    policy = NumpyPolicy(
+        {"weights": np.zeros((info.act_dim, info.obs_dim)), "bias": np.zeros(info.act_dim)},
+        np.zeros(info.obs_dim),
+        np.ones(info.obs_dim),
+    )
+    log_std = np.full(info.act_dim, -np.inf)  # no noise: the two ways see the same actions
+    empty = SlotState(started=False, physics=np.zeros(0), obs=np.zeros(0), steps=0, episodes=0, episode_return=0.0)
+    whole = run_slot(first, policy, log_std, empty, 0, 40, reset_seed=7, noise_seed=8)
+    head = run_slot(first, policy, log_std, empty, 0, 20, reset_seed=7, noise_seed=8)
+    tail = run_slot(second, policy, log_std, head.end, 0, 20, reset_seed=7, noise_seed=8)
+    np.testing.assert_array_equal(whole.obs, np.concatenate([head.obs, tail.obs]))
+    np.testing.assert_array_equal(whole.rewards, np.concatenate([head.rewards, tail.rewards]))
+    assert whole.episode_lengths.tolist() == [*head.episode_lengths, *tail.episode_lengths]
+
+
+def test_a_character_of_your_own_plays_the_joints_its_map_names(tmp_path):
+    xml = str(_humanoid_copy(tmp_path))
+    joints = {"chest": "chest", "right_knee": "right_knee"}
+    spec = resolve(ImitateConfig(imitate="walk", character={"xml": xml, "joints": joints, "end_effectors": ["head"]}))
+    env = Task(spec).env
+    assert isinstance(env, Imitation) and env.act_dim == 4  # a ball joint's three actuators and a hinge's one
+    assert env.character.joints == ("chest", "right_knee")
+    mismatched = ImitateConfig(imitate="walk", character={"xml": xml, "joints": {"right_knee": "chest"}})
+    with pytest.raises(UserError, match="joints: right_knee: 'chest' must be a hinge joint"):
+        resolve(mismatched)
+    shown = run_cli(
+        "clip", "show", "walk", "--character", xml, "--joints", "chest=chest", "--save", str(tmp_path / "x.rrd")
+    )
+    assert shown.returncode == 0 and "clip walk on" in shown.stdout, shown.stdout + shown.stderr
+
+
+def test_clip_paths_are_relative_to_the_sweep_file_and_kept_absolute(tmp_path):
+    (tmp_path / "clips").mkdir()
+    (tmp_path / "clips" / "mine.txt").write_text(clip_file("walk").read_text())
+    task = {"imitate": "clips/mine.txt", "episode_seconds": 1.0}
+    path = write(tmp_path, {**IMITATE_ARS, "task": task, "budget": {"iterations": 1}})
+    result = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "run"))  # run from the repo root
+    assert result.returncode == 0, result.stdout + result.stderr
+    saved = (tmp_path / "run" / "sweep.yaml").read_text()
+    assert str(tmp_path / "clips" / "mine.txt") in saved
+    for task, expected in (
+        ({"imitate": "wlak"}, "did you mean 'walk'?"),
+        ({"imitate": "walk", "episode_secs": 1}, "task.episode_secs: unknown key; expected one of:"),
+    ):
+        bad = run_cli("run", str(write(tmp_path, {**IMITATE_ARS, "task": task})), "--in-process")
+        assert bad.returncode == 2 and expected in " ".join(bad.stdout.split()), bad.stdout
