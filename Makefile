@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/checkpoint_cost.py
 	$(BIN)/python benchmarks/dashboard_cost.py
 	$(BIN)/python benchmarks/wire_cost.py
+	$(BIN)/python benchmarks/imitate_step.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
