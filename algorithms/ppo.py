@@ -369,4 +369,5 @@ ALGORITHM = AlgorithmSpec(
     metrics=PpoMetrics,
     build=Ppo,
     horizon=_horizon,
+    policies=("linear", "mlp"),  # its learner is a torch module of these layers
 )

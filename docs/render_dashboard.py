@@ -1,10 +1,10 @@
 """Render a run's dashboard to PNGs through a headless Rerun viewer (a script, not a test).
 
-    python docs/render_dashboard.py RUN_DIR [--out docs]
+    python docs/render_dashboard.py RUN_DIR [--out docs] [--name dashboard] [--at 2.0]
 
-Writes `dashboard-curves.png` (the curves recording at the end of the run) and
-`dashboard-motion.png` (the motion recording two seconds into the last recorded motion). Needs a
-Vulkan driver; on a machine without a GPU, Debian's `mesa-vulkan-drivers` (lavapipe) does.
+Writes `<name>-curves.png` (the curves recording at the end of the run) and `<name>-motion.png`
+(the motion recording `--at` seconds into the last recorded motion). Needs a Vulkan driver; on a
+machine without a GPU, Debian's `mesa-vulkan-drivers` (lavapipe) does.
 """
 
 from __future__ import annotations
@@ -16,30 +16,38 @@ from pathlib import Path
 import yaml
 from rerun.experimental import ViewerClient
 
+from orchestrator import imitation
 from orchestrator.dashboard import motion_segment_s, rerun_binary
+from orchestrator.sweep import TrialConfig
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--out", type=Path, default=Path("docs"))
+    parser.add_argument("--name", default="dashboard")
+    parser.add_argument("--at", type=float, default=2.0, help="seconds into the last recorded motion")
     args = parser.parse_args()
     folder = args.run_dir / "dashboard"
-    tasks = {yaml.safe_load(p.read_text())["task"] for p in (args.run_dir / "trials").glob("*/config.yaml")}
+    tasks = []
+    for path in (args.run_dir / "trials").glob("*/config.yaml"):
+        config = {key: value for key, value in yaml.safe_load(path.read_text()).items() if key != "seed"}
+        tasks.append(imitation.resolve(TrialConfig.model_validate(config).task))
     kept = [int(p.stem) for p in (folder / "policies").glob("*/*.npz")]
+    curves, motion = args.out / f"{args.name}-curves.png", args.out / f"{args.name}-motion.png"
     viewer = ViewerClient.spawn(headless=True, port=9877, hide_welcome_screen=True, executable_path=rerun_binary())
     try:
         viewer.open([str(p) for p in sorted(folder.glob("curves-*.rrd"))])
         time.sleep(2)
-        viewer.save_screenshot(str(args.out / "dashboard-curves.png"))
+        viewer.save_screenshot(str(curves))
         viewer.open([str(p) for p in sorted(folder.glob("motion-*.rrd"))])
         if kept:
-            viewer.set_time("motion", duration=max(kept) * motion_segment_s(tasks) + 2.0, play_state="paused")
+            viewer.set_time("motion", duration=max(kept) * motion_segment_s(tasks) + args.at, play_state="paused")
         time.sleep(2)
-        viewer.save_screenshot(str(args.out / "dashboard-motion.png"))
+        viewer.save_screenshot(str(motion))
     finally:
         viewer.quit()
-    print(f"wrote {args.out / 'dashboard-curves.png'} and {args.out / 'dashboard-motion.png'}")
+    print(f"wrote {curves} and {motion}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
 """docs/results.md, made from run directories: episodes each trial took to reach a return threshold,
-algorithms side by side on the same seeds, and a plot of best return against episodes.
+algorithms side by side on the same seeds, and a plot of best return against episodes; and for
+tracking tasks, samcon's tracking errors, a feedback policy's share of pushed starts that walk
+on, and PPO's episode length and reward against env steps.
 
     python docs/results.py RUN_DIR... [--out docs/results.md]
 
-Each RUN_DIR is a finished `choreograph run`; runs of the same task are compared at the threshold
-given for it in THRESHOLDS. Needs matplotlib (`pip install 'choreograph[docs]'`).
+Each RUN_DIR is a finished `choreograph run`; runs of the same gymnasium task are compared at the
+threshold given for it in THRESHOLDS. Needs matplotlib (`pip install 'choreograph[docs]'`).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -20,6 +23,9 @@ import yaml
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from docs import tracking_results  # noqa: E402
 
 # Thresholds of Mania et al. (2018), Table 1, for the tasks we compare on.
 THRESHOLDS = {"Swimmer-v5": 325.0, "Hopper-v5": 3000.0}
@@ -58,9 +64,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("results.md"))
     args = parser.parse_args()
     by_task: dict[str, list[dict]] = defaultdict(list)
+    tracking = []
     for run_dir in args.runs:
         run = read_run(run_dir)
-        by_task[run["task"]].append(run)
+        if isinstance(run["task"], dict):
+            tracking.append(run)
+        else:
+            by_task[run["task"]].append(run)
 
     lines = [
         "# Learning results",
@@ -125,6 +135,8 @@ def main() -> None:
         figure.savefig(picture, dpi=100)
         plt.close(figure)
         lines += [f"![best return against episodes on {task}]({picture.name})", ""]
+    if tracking:
+        lines += tracking_results.sections(tracking, args.out.parent)
     args.out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
 

@@ -7,6 +7,8 @@ curves or motion if they shared a recording (rerun#6828):
 `curves`, on the sequence timelines `iteration` and `env_steps`:
     trials/returns/<id>      best and mean return per iteration, and any return the algorithm adds
     trials/internals/<id>    the internals the algorithm's metrics declare (CMA-ES: sigma; PPO: losses, KL, ...)
+    trials/tracking/<id>     on tracking tasks: the mean joint-angle, root and end-effector errors of each
+                             motion recording (below), at the iteration it was recorded
     configs/best/c<i>        per configuration: mean, min and max over its seeds of best_return
     configs/mean/c<i>        the same of mean_return
 One entity per trial carries several series, because the viewer slows down with hundreds of
@@ -18,7 +20,9 @@ acting on the policy's mean) and records every body's pose per frame. The motion
 plays from I x segment seconds on (segment: the longest episode, rounded up, plus a second), for
 every trial at once, so trials compare side by side;
 motion/log says which iteration and return each stretch shows. The model's geoms are logged once
-per trial under motion/<id>/<body>/.
+per trial under motion/<id>/<body>/; on a tracking task the clip's reference pose, a translucent
+ghost, moves beside the character under motion/<id>/ghost/, and the tracking errors per frame are
+under motion/<id>/errors.
 
 A resumed run continues both recordings: the same recording ids (dashboard/recordings.json), in
 new part files (curves-<part>.rrd, motion-<part>.rrd) that a viewer merges into one history. A
@@ -55,6 +59,7 @@ from orchestrator.rundir import write_atomic
 from orchestrator.trials import Trial
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
+from workers.contract.motion import ImitateSpec
 from workers.contract.tasks import Task, task_info
 
 # One application per recording: a viewer keeps one blueprint per application, and the curves'
@@ -151,16 +156,16 @@ class Dashboard:
         self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {c: {} for c in self._configs}
         self._models = {task: Task(task).env for task in {t.spec.task for t in trials}}
         self.segment_s = motion_segment_s(self._models)
-        self._motions: dict[str, tuple[Trial, int]] = {}  # motion job id -> (trial, iteration)
-        self.curves.send_blueprint(_curves_blueprint())
+        self._motions: dict[str, tuple[Trial, int, int]] = {}  # motion job id -> (trial, iteration, env steps)
+        self.curves.send_blueprint(_curves_blueprint(any(_tracking(t) for t in trials)))
         first = trials[0]
         track = scene.body_paths(self._models[first.spec.task].model, f"motion/{first.spec.id}")[1]
-        self.motion.send_blueprint(motion_blueprint(track, len(trials)))
+        self.motion.send_blueprint(motion_blueprint(track, len(trials), any(_tracking(t) for t in trials)))
         for index, trial in enumerate(trials):
             self._style(trial)
             root = f"motion/{trial.spec.id}"
             self.motion.log(root, rr.Transform3D(translation=[0.0, TRIAL_SPACING_M * index, 0.0]), static=True)
-            scene.log_geometry(self.motion, root, self._models[trial.spec.task].model)
+            scene.log_scene(self.motion, root, self._models[trial.spec.task].model, _tracking(trial))
 
     def _stream(self, name: str, recording_id: str, sinks: list) -> rr.RecordingStream:
         stream = rr.RecordingStream(
@@ -176,6 +181,9 @@ class Dashboard:
         self.curves.log(f"trials/returns/{trial_id}", rr.SeriesLines(names=names), static=True)
         names = [f"{trial_id} {key}" for key in internals]
         self.curves.log(f"trials/internals/{trial_id}", rr.SeriesLines(names=names), static=True)
+        if _tracking(trial):
+            names = [f"{trial_id} {what}" for what in scene.ERROR_NAMES]
+            self.curves.log(f"trials/tracking/{trial_id}", rr.SeriesLines(names=names), static=True)
         config = _config_of(trial)
         if self._configs[config][0] is trial:
             label = trial.spec.label or config
@@ -218,7 +226,7 @@ class Dashboard:
         pending.setdefault(row["iteration"], {})[trial.spec.id] = (_num(row["best_return"]), _num(row["mean_return"]))
 
     def side_done(self, completion: Completion) -> None:
-        trial, iteration = self._motions.pop(completion.job_id)
+        trial, iteration, env_steps = self._motions.pop(completion.job_id)
         if completion.reply is None:
             print(
                 f"choreograph: motion of {trial.spec.id} at iteration {iteration}: {completion.error}", file=sys.stderr
@@ -231,9 +239,13 @@ class Dashboard:
         self.motion.log(
             "motion/log", rr.TextLog(f"{trial.spec.id} iteration {iteration}: return {motion.episode_return:.1f}")
         )
-        times = start + motion.frame_dt * np.arange(len(motion.xpos))
         model = self._models[trial.spec.task].model
-        scene.log_motion(self.motion, f"motion/{trial.spec.id}", model, times, motion.xpos, motion.xquat)
+        scene.log_recorded(self.motion, f"motion/{trial.spec.id}", model, start, motion)
+        if len(motion.errors):
+            self.curves.reset_time()
+            self.curves.set_time("iteration", sequence=iteration)
+            self.curves.set_time("env_steps", sequence=env_steps)
+            self.curves.log(f"trials/tracking/{trial.spec.id}", rr.Scalars(motion.errors.mean(axis=0)))
 
     def _motion_job(self, trial: Trial, iteration: int, policy: Policy) -> wire.Job:
         # Kept so that `choreograph replay --iteration` can roll out what this motion shows.
@@ -243,12 +255,12 @@ class Dashboard:
         folder.mkdir(parents=True, exist_ok=True)
         write_atomic(folder / f"{iteration:08d}.npz", kept.getvalue())
         job_id = f"{trial.spec.id}/motion/i{iteration}"
-        self._motions[job_id] = (trial, iteration)
+        self._motions[job_id] = (trial, iteration, trial.env_steps)
         seed = int(np.random.SeedSequence([trial.spec.seed, iteration]).generate_state(1)[0] % 2**31)
         record = Record(
             params=policy.params, obs_mean=policy.obs_mean, obs_std=policy.obs_std, obs_clip=policy.obs_clip, seed=seed
         )
-        return wire.Job(job_id=job_id, task=trial.spec.task, policy=trial.spec.config.policy, requests=(record,))
+        return wire.Job(job_id=job_id, task=trial.spec.task, policy=trial.spec.policy, requests=(record,))
 
     # -- per configuration ---------------------------------------------------------------------
 
@@ -320,32 +332,42 @@ def _num(value: float | None) -> float:
     return float("nan") if value is None else float(value)
 
 
-def _curves_blueprint() -> rrb.Blueprint:
+def _tracking(trial: Trial) -> bool:
+    return isinstance(trial.spec.task, ImitateSpec)
+
+
+def _curves_blueprint(tracking: bool) -> rrb.Blueprint:
+    views = [
+        rrb.TimeSeriesView(name="best return per configuration (mean, min, max over seeds)", origin="configs/best"),
+        rrb.TimeSeriesView(name="mean return per configuration (mean, min, max over seeds)", origin="configs/mean"),
+        rrb.TimeSeriesView(name="best and mean return per trial", origin="trials/returns"),
+        rrb.TimeSeriesView(name="algorithm internals per trial", origin="trials/internals"),
+    ]
+    if tracking:
+        name = "tracking errors of each motion recording, mean over its frames"
+        views.append(rrb.TimeSeriesView(name=name, origin="trials/tracking"))
     return rrb.Blueprint(
-        rrb.Grid(
-            rrb.TimeSeriesView(name="best return per configuration (mean, min, max over seeds)", origin="configs/best"),
-            rrb.TimeSeriesView(name="mean return per configuration (mean, min, max over seeds)", origin="configs/mean"),
-            rrb.TimeSeriesView(name="best and mean return per trial", origin="trials/returns"),
-            rrb.TimeSeriesView(name="algorithm internals per trial", origin="trials/internals"),
-            grid_columns=2,
-        ),
+        rrb.Grid(*views, grid_columns=2),
         rrb.TimePanel(timeline="iteration"),
         collapse_panels=True,
     )
 
 
-def motion_blueprint(track: str, trials: int = 1) -> rrb.Blueprint:
+def motion_blueprint(track: str, trials: int = 1, tracking: bool = False) -> rrb.Blueprint:
     """The 3D view follows `track` (the first trial's root body), far enough back to show `trials`
-    characters side by side."""
+    characters side by side; beside it, on tracking tasks, the tracking errors per frame."""
     back = 2.0 + TRIAL_SPACING_M * trials / 2
     eye = rrb.EyeControls3D(
         position=[-back, -back, back / 2], look_target=[0.0, 0.0, 0.0], eye_up=[0.0, 0.0, 1.0], tracking_entity=track
     )
+    side: list = [rrb.TextLogView(name="which iteration", origin="motion/log")]
+    if tracking:
+        side.append(rrb.TimeSeriesView(name="tracking errors per frame", origin="motion"))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(name="motion of each trial's best policy", origin="motion", eye_controls=eye),
-            rrb.TextLogView(name="which iteration", origin="motion/log"),
-            column_shares=[4, 1],
+            rrb.Vertical(*side) if tracking else side[0],
+            column_shares=[4, 1] if not tracking else [3, 2],
         ),
         rrb.TimePanel(timeline="motion"),
         collapse_panels=True,

@@ -15,10 +15,13 @@ from functools import cache
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
+import yaml
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from orchestrator.errors import UserError
 from workers.contract.motion import MAX_CLIP_CHARS, MAX_XML_CHARS, ImitateOptions, ImitateSpec
+from workers.contract.policies import FeedbackPolicy, PolicySpec
 from workers.contract.tasks import TaskSpec, task_info
 from workers.motion.character import HUMANOID_END_EFFECTORS, CharacterError, humanoid_xml
 from workers.motion.clip import JOINTS, NAMED, ClipError
@@ -50,6 +53,13 @@ def anchor_paths(task: Any, base: Path) -> Any:
     if isinstance(character, dict) and isinstance(character.get("xml"), str):
         task["character"] = {**character, "xml": str((base / character["xml"]).resolve())}
     return task
+
+
+def anchor_policy(policy: Any, base: Path) -> Any:
+    """A feedback policy's `a_hat` folder made absolute against `base`."""
+    if isinstance(policy, dict) and isinstance(policy.get("a_hat"), str):
+        return {**policy, "a_hat": str((base / policy["a_hat"]).resolve())}
+    return policy
 
 
 def clip_file(name: str) -> Path:
@@ -115,3 +125,29 @@ def _resolve(config_json: str) -> ImitateSpec:
     except CharacterError as exc:
         raise UserError(f"task.character: {exc}") from None
     return spec
+
+
+def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
+    """The policy as jobs carry it: a feedback policy with its a_hat, read from the samcon trial
+    its `a_hat` names and checked against the task; raises UserError."""
+    if not isinstance(policy, FeedbackPolicy):
+        return policy
+    if policy.offsets:
+        raise UserError("policy.offsets: set from policy.a_hat, not in the sweep file")
+    folder = Path(policy.a_hat)
+    path, config_path = folder / "best_policy.npz", folder / "config.yaml"
+    try:
+        config = yaml.safe_load(config_path.read_text())
+        with np.load(path, allow_pickle=False) as arrays:
+            offsets, errors = np.asarray(arrays["offsets"], dtype=np.float64), arrays["errors"]
+    except (OSError, ValueError, KeyError, yaml.YAMLError) as exc:
+        raise UserError(f"policy.a_hat: {folder} is not a samcon trial's folder: {exc}") from None
+    clip = config.get("task", {}).get("imitate") if isinstance(config, dict) else None
+    if not isinstance(task, ImitateSpec) or clip != task.clip:
+        raise UserError(f"policy.a_hat: {folder} reconstructed clip {clip!r}, and this trial's task is another")
+    act_dim = task_info(task).act_dim
+    if offsets.ndim != 2 or offsets.shape[1] != act_dim or not np.isfinite(offsets).all():
+        raise UserError(f"{path}: offsets of shape {offsets.shape}, expected (steps, {act_dim}), finite")
+    if len(errors) != len(offsets):
+        raise UserError(f"{path}: samcon reconstructed {len(errors)} of its {len(offsets)} steps; let it finish")
+    return policy.model_copy(update={"offsets": tuple(map(tuple, offsets.tolist()))})

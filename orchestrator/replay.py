@@ -2,7 +2,8 @@
 
 The policy is a trial's best_policy.npz, or with `--iteration I` the best policy as of iteration I
 (kept by the dashboard for each motion it recorded). The rollout runs here, with the workers' own
-code, on the policy's mean action from `reset(seed)`.
+code, on the policy's mean action from `reset(seed)` (an open-loop or feedback policy: from the
+clip's start). On a tracking task the clip's reference moves beside the character as a ghost.
 """
 
 from __future__ import annotations
@@ -53,14 +54,15 @@ def motion_job(
     except (OSError, yaml.YAMLError, ValidationError, AttributeError) as exc:
         raise UserError(f"{config_path}: not a trial config: {exc}") from None
     task = imitation.resolve(config.task)
+    policy = imitation.resolve_policy(config.policy, task)
     info = task_info(task)
     try:
         with np.load(path, allow_pickle=False) as arrays:
             params = [
                 np.asarray(arrays[name], dtype=np.float64)
-                for name, _ in layout(config.policy, info.obs_dim, info.act_dim)
+                for name, _ in layout(policy, info.obs_dim, info.act_dim)
             ]
-            shapes = [shape for _, shape in layout(config.policy, info.obs_dim, info.act_dim)]
+            shapes = [shape for _, shape in layout(policy, info.obs_dim, info.act_dim)]
             if [p.shape for p in params] != shapes:
                 raise ValueError(f"arrays of shapes {[p.shape for p in params]}, expected {shapes}")
             obs_mean, obs_std = arrays["obs_mean"], arrays["obs_std"]
@@ -75,7 +77,7 @@ def motion_job(
             obs_mean=np.asarray(obs_mean, dtype=np.float64),
             obs_std=np.asarray(obs_std, dtype=np.float64),
         )
-        job = wire.Job(job_id=f"{trial_id}/replay", task=task, policy=config.policy, requests=(record,))
+        job = wire.Job(job_id=f"{trial_id}/replay", task=task, policy=policy, requests=(record,))
     except ValidationError as exc:
         raise UserError(f"{path}: {exc.errors()[0]['msg']}") from None
     return config, job
@@ -87,10 +89,10 @@ def record(config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recor
     assert isinstance(motion, Recorded)
     task = Task(job.task)
     root = f"motion/{job.job_id.split('/')[0]}"
-    rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1]))
-    scene.log_geometry(rec, root, task.env.model)
-    times = motion.frame_dt * np.arange(len(motion.xpos))
-    scene.log_motion(rec, root, task.env.model, times, motion.xpos, motion.xquat)
+    tracking = isinstance(job.task, ImitateSpec)
+    rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1], tracking=tracking))
+    scene.log_scene(rec, root, task.env.model, tracking)
+    scene.log_recorded(rec, root, task.env.model, 0.0, motion)
     task.env.close()
     return motion
 

@@ -1,7 +1,9 @@
 """A MuJoCo model drawn in Rerun: an entity per body, its geoms under it at their local poses.
 
 Geoms are logged once, static. A recorded motion moves the bodies: per frame, each body's world
-pose (MuJoCo's xpos and xquat) as a Transform3D, sent in one columnar call per body.
+pose (MuJoCo's xpos and xquat) as a Transform3D, sent in one columnar call per body. A tracking
+task's reference (the ghost) is the same model drawn translucent, without the world's geoms, under
+<root>/ghost beside the character.
 MuJoCo writes quaternions w x y z, Rerun x y z w; Rerun's capsules run from their origin along +z,
 MuJoCo's are centred.
 """
@@ -14,6 +16,8 @@ import mujoco
 import numpy as np
 import rerun as rr
 
+from workers.contract.kinds import Recorded
+
 PLANE_HALF_EXTENT = 10.0  # metres drawn of an infinite plane (size 0)
 _G = mujoco.mjtGeom
 
@@ -22,13 +26,20 @@ def body_paths(model: mujoco.MjModel, root: str) -> list[str]:
     return [f"{root}/{_name(model.body(b).name, f'body{b}')}" for b in range(model.nbody)]
 
 
-def log_geometry(rec: rr.RecordingStream, root: str, model: mujoco.MjModel) -> int:
+GHOST_RGBA = (120, 190, 255, 90)  # the reference character: pale blue, translucent
+GHOST_OFFSET_M = 1.0  # beside its character, along +y
+ERROR_NAMES = ("joint angle (rad)", "root position (m)", "end effector (m)")
+
+
+def log_geometry(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, ghost: bool = False) -> int:
     """Every geom of `model` under its body's entity; returns how many were drawn (all but
-    height fields)."""
+    height fields). A ghost (a clip's reference pose) has the bodies only, in GHOST_RGBA."""
     bodies = body_paths(model, root)
     drawn = 0
     for g in range(model.ngeom):
-        shape = _shape(model, g)
+        if ghost and model.geom_bodyid[g] == 0:
+            continue
+        shape = _shape(model, g, GHOST_RGBA if ghost else None)
         if shape is None:
             continue
         path = f"{bodies[model.geom_bodyid[g]]}/{_name(model.geom(g).name, f'geom{g}')}"
@@ -50,9 +61,9 @@ def log_motion(
         rec.send_columns(path, indexes=index, columns=columns)
 
 
-def _shape(model: mujoco.MjModel, g: int):
+def _shape(model: mujoco.MjModel, g: int, rgba: tuple[int, ...] | None):
     size, kind = model.geom_size[g], model.geom_type[g]
-    color = (np.clip(model.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
+    color = np.array(rgba, dtype=np.uint8) if rgba else (np.clip(model.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
     if kind == _G.mjGEOM_PLANE:
         half = [s if s > 0 else PLANE_HALF_EXTENT for s in size[:2]]
         return rr.Boxes3D(half_sizes=[[*half, 0.001]], colors=[color], fill_mode="solid")
@@ -82,3 +93,26 @@ def _xyzw(wxyz: np.ndarray) -> np.ndarray:
 
 def _name(name: str, fallback: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]", "_", name) or fallback
+
+
+def log_scene(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, tracking: bool) -> None:
+    """The model's geometry under `root`, and on a tracking task its ghost's beside it."""
+    log_geometry(rec, root, model)
+    if tracking:
+        rec.log(f"{root}/ghost", rr.Transform3D(translation=[0.0, GHOST_OFFSET_M, 0.0]), static=True)
+        log_geometry(rec, f"{root}/ghost", model, ghost=True)
+
+
+def log_recorded(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, start: float, motion: Recorded) -> None:
+    """A recorded episode from `start` seconds on the motion timeline: the character's bodies, the
+    ghost's where there is one, and the tracking errors per frame under `root`/errors."""
+    times = start + motion.frame_dt * np.arange(len(motion.xpos))
+    log_motion(rec, root, model, times, motion.xpos, motion.xquat)
+    if len(motion.ghost_xpos):
+        log_motion(rec, f"{root}/ghost", model, times, motion.ghost_xpos, motion.ghost_xquat)
+        rec.log(f"{root}/errors", rr.SeriesLines(names=list(ERROR_NAMES)), static=True)
+        rec.send_columns(
+            f"{root}/errors",
+            indexes=[rr.TimeColumn("motion", duration=times)],
+            columns=rr.Scalars.columns(scalars=motion.errors),
+        )

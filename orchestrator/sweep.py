@@ -14,7 +14,7 @@ import itertools
 import re
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -37,7 +37,8 @@ import algorithms
 from orchestrator import imitation
 from orchestrator.errors import UserError
 from orchestrator.imitation import ImitateConfig
-from workers.contract.policies import LinearPolicy, PolicySpec
+from workers.contract.motion import ImitateSpec
+from workers.contract.policies import TRACKING_ONLY, LinearPolicy, PolicySpec
 from workers.contract.tasks import TaskSpec, task_ids
 
 KeyPath = tuple[str | int, ...]
@@ -165,6 +166,7 @@ class TrialSpec:
     config: TrialConfig
     params: BaseModel  # the algorithm's validated params
     task: TaskSpec  # config.task as jobs carry it
+    policy: PolicySpec  # config.policy as jobs carry it
 
 
 @dataclass(frozen=True)
@@ -240,38 +242,56 @@ def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
         except UserError as exc:
             problems.append(f"{report._where(('task',), origins)}: {exc}")
             continue
+        try:
+            policy = _policy(config, task)
+        except UserError as exc:
+            problems.append(f"{report._where(('policy',), origins)}: {exc}")
+            continue
         label = " ".join(f"{key}={_short(value)}" for key, value in varied.items())
         for seed in base.seeds:
-            trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params, task))
+            trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params, task, policy))
     if problems:
         raise UserError("\n".join(dict.fromkeys(problems)))
     return Sweep(str(path), raw, trials, base.checkpoint, base.dashboard)
 
 
+def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
+    """The trial's policy as jobs carry it, after checking that its algorithm and task take it."""
+    kind, taken = config.policy.type, algorithms.get(config.algorithm).policies
+    if kind not in taken:
+        raise UserError(f"policy.type: {config.algorithm} takes {', '.join(taken)} policies, not {kind}")
+    if kind in TRACKING_ONLY and not isinstance(task, ImitateSpec):
+        raise UserError(f"policy.type: a {kind} policy needs a tracking task (task: {{imitate: ...}})")
+    return imitation.resolve_policy(config.policy, task)
+
+
 def _anchor(raw: dict, base: Path) -> None:
-    """Relative paths in the task (and in swept tasks) made absolute against the sweep file's folder,
-    so the run directory's copy of the sweep names the same files."""
+    """Relative paths in the task and the policy (and in swept ones) made absolute against the sweep
+    file's folder, so the run directory's copy of the sweep names the same files."""
     if "task" in raw:
         raw["task"] = imitation.anchor_paths(raw["task"], base)
+    if "policy" in raw:
+        raw["policy"] = imitation.anchor_policy(raw["policy"], base)
     sweep = raw.get("sweep")
     for axes in (sweep.get("grid"), sweep.get("zip")) if isinstance(sweep, dict) else ():
         if not isinstance(axes, dict):
             continue
         for key, values in axes.items():
             head, *inside = key.split(".")
-            if head == "task" and isinstance(values, list):
-                axes[key] = [_anchored(inside, value, base) for value in values]
+            anchor = {"task": imitation.anchor_paths, "policy": imitation.anchor_policy}.get(head)
+            if anchor is not None and isinstance(values, list):
+                axes[key] = [_anchored(anchor, inside, value, base) for value in values]
 
 
-def _anchored(inside: list[str], value: Any, base: Path) -> Any:
-    """A swept value of task.<inside>, anchored as part of a whole task."""
-    task = value
+def _anchored(anchor: Callable[[Any, Path], Any], inside: list[str], value: Any, base: Path) -> Any:
+    """A swept value of task.<inside> (or policy.<inside>), anchored as part of a whole one."""
+    whole = value
     for name in reversed(inside):
-        task = {name: task}
-    task = imitation.anchor_paths(task, base)
+        whole = {name: whole}
+    whole = anchor(whole, base)
     for name in inside:
-        task = task[name]
-    return task
+        whole = whole[name]
+    return whole
 
 
 def _short(value: Any) -> str:
@@ -374,7 +394,11 @@ class _Report:
         return f"{msg} (got {_short(err.get('input'))})"
 
 
-_UNION_TAGS = {"policy": {"linear", "mlp"}, "task": {"id", "imitate"}, "character": {"humanoid", "file"}}
+_UNION_TAGS = {
+    "policy": {"linear", "mlp", "open_loop", "feedback"},
+    "task": {"id", "imitate"},
+    "character": {"humanoid", "file"},
+}
 
 
 def _clean_loc(loc: tuple) -> KeyPath:

@@ -16,11 +16,13 @@ from there exactly: the iterations after it are computed again, with the same nu
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
+from pydantic import TypeAdapter
 
 import algorithms
 from algorithms.common.interface import Policy, TrialShape
@@ -30,7 +32,8 @@ from orchestrator.executor import Completion, Executor
 from orchestrator.rundir import RunDir, latest_checkpoint
 from orchestrator.sweep import Budget, CheckpointSpec, TrialSpec
 from workers.contract import wire
-from workers.contract.policies import num_params, unflatten
+from workers.contract.motion import ImitateSpec
+from workers.contract.policies import PolicySpec, num_params, unflatten
 from workers.contract.tasks import task_info
 
 SUMMARY_EVERY_S = 2.0
@@ -46,8 +49,8 @@ def trial_shape(spec: TrialSpec) -> TrialShape:
     return TrialShape(
         obs_dim=info.obs_dim,
         act_dim=info.act_dim,
-        policy=config.policy,
-        n_params=num_params(config.policy, info.obs_dim, info.act_dim),
+        policy=spec.policy,
+        n_params=num_params(spec.policy, info.obs_dim, info.act_dim),
         seed=spec.seed,
         episodes=config.budget.episodes,
         env_steps=config.budget.env_steps,
@@ -107,9 +110,8 @@ class Trial:
                 last = min(first + per_job, run)
                 job_id = f"{self.spec.id}/i{self.iteration}/{first}-{last}"
                 self._jobs[job_id], self._kinds[job_id] = range(first, last), requests[start].KIND
-                config = self.spec.config
                 batch = tuple(requests[first:last])
-                jobs.append(wire.Job(job_id=job_id, task=self.spec.task, policy=config.policy, requests=batch))
+                jobs.append(wire.Job(job_id=job_id, task=self.spec.task, policy=self.spec.policy, requests=batch))
             start = run
         return jobs
 
@@ -194,8 +196,13 @@ class Trial:
 
     def checkpoint_meta(self) -> dict[str, Any]:
         """What a checkpoint must match to continue this trial: its id and its config bar the budget
-        (a resumed run may extend the budget)."""
-        return {"trial": self.spec.id, "config": self.spec.config.model_dump(mode="json", exclude={"budget"})}
+        (a resumed run may extend the budget), and on a tracking task a digest of what the config's
+        files held (the clip, the character, a feedback policy's a_hat)."""
+        meta = {"trial": self.spec.id, "config": self.spec.config.model_dump(mode="json", exclude={"budget"})}
+        if isinstance(self.spec.task, ImitateSpec):
+            inputs = self.spec.task.model_dump_json() + TypeAdapter(PolicySpec).dump_json(self.spec.policy).decode()
+            meta["inputs"] = hashlib.sha256(inputs.encode()).hexdigest()
+        return meta
 
     def fail(self, reason: str) -> None:
         self.status, self.reason = "failed", reason
@@ -204,7 +211,7 @@ class Trial:
 
     def policy_arrays(self, policy: Policy) -> dict[str, np.ndarray | np.generic]:
         """A policy as plain numpy arrays (layers, normalizer, action bounds, algorithm extras)."""
-        arrays = unflatten(self.spec.config.policy, self.info.obs_dim, self.info.act_dim, policy.params)
+        arrays = unflatten(self.spec.policy, self.info.obs_dim, self.info.act_dim, policy.params)
         return {
             **arrays,
             "obs_mean": policy.obs_mean,
@@ -340,6 +347,11 @@ def restore_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> 
     meta, state = found
     path = rundir.checkpoint_dir(trial.spec.id) / f"{meta['iteration']:08d}.ckpt"
     for key, value in trial.checkpoint_meta().items():
+        if meta.get(key) != value and key == "inputs":
+            raise UserError(
+                f"{path}: the clip, character or a_hat files of trial {trial.spec.id} changed since this "
+                "checkpoint was written; restore them to resume"
+            )
         if meta.get(key) != value:
             raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")
     try:

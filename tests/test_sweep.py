@@ -136,6 +136,10 @@ def test_cli_exits_2_and_leaves_no_run_directory(sweep_file, tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "experiments").glob("*.yaml")), ids=lambda p: p.name)
+# walk-feedback.yaml needs a samcon trial: tests/test_tracking_methods.py checks it with one.
+SHIPPED = sorted(p for p in (ROOT / "experiments").glob("*.yaml") if p.name != "walk-feedback.yaml")
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_shipped_sweep_files_are_valid(path):
     assert sweep.load(path).trials

@@ -16,10 +16,24 @@ import numpy as np
 
 from workers.collect import run_slot, state_size
 from workers.contract import wire
-from workers.contract.kinds import Antithetic, Collect, Collected, Evaluate, Evaluated, Perturb, Record, Recorded
-from workers.contract.policies import NumpyPolicy, PolicySpec, num_params, unflatten
+from workers.contract.kinds import (
+    Antithetic,
+    Collect,
+    Collected,
+    Evaluate,
+    Evaluated,
+    Perturb,
+    Record,
+    Recorded,
+    Simulate,
+    Simulated,
+)
+from workers.contract.policies import FeedbackPolicy, NumpyPolicy, OpenLoopPolicy, PolicySpec, num_params, unflatten
 from workers.contract.tasks import Task, TaskSpec
-from workers.rollout import evaluate, record_episode
+from workers.motion.control import Feedback, OpenLoop
+from workers.motion.imitate import Imitation
+from workers.rollout import Actor, evaluate, record_episode
+from workers.samcon import simulate_window
 
 R = TypeVar("R", bound=wire.Request)
 Handler = Callable[[Task, PolicySpec, Sequence[Any]], list[wire.Result]]
@@ -36,12 +50,22 @@ def handles(kind: type[R]) -> Callable[[Callable[[Task, PolicySpec, Sequence[R]]
 
 def mean_policy(
     task: Task, spec: PolicySpec, params: np.ndarray, obs_mean: np.ndarray, obs_std: np.ndarray, obs_clip: float
-) -> NumpyPolicy:
+) -> Actor:
     """The policy acting on its mean, its actions clipped to the task's bounds; after checking that
     its arrays fit the task."""
     check_fits(task, spec, params, obs_mean)
-    info = task.info
+    info, env = task.info, task.env
     arrays = unflatten(spec, info.obs_dim, info.act_dim, params)
+    if isinstance(spec, (OpenLoopPolicy, FeedbackPolicy)):
+        if not isinstance(env, Imitation):
+            raise ValueError(f"a {spec.type} policy needs a tracking task, not {task.task_id}")
+        if isinstance(spec, OpenLoopPolicy):
+            return OpenLoop(env, arrays["offsets"], info.act_low, info.act_high)
+        a_hat = np.array(spec.offsets, dtype=np.float64).reshape(len(spec.offsets), -1)
+        if a_hat.shape[1:] != (info.act_dim,) or len(a_hat) == 0:
+            raise ValueError(f"a feedback policy on {task.task_id} needs a_hat of (steps, {info.act_dim})")
+        gain = arrays["gain"] if spec.rank is None else arrays["left"] @ arrays["right"]
+        return Feedback(env, gain, a_hat, info.act_low, info.act_high)
     return NumpyPolicy(arrays, obs_mean, obs_std, info.act_low, info.act_high, obs_clip=obs_clip or None)
 
 
@@ -73,20 +97,27 @@ def _collect(task: Task, spec: PolicySpec, requests: Sequence[Collect]) -> list[
         raise ValueError(f"{task.task_id} needs {state_size(task)}-long physics states")
     arrays = unflatten(spec, info.obs_dim, info.act_dim, first.params)
     policy = NumpyPolicy(arrays, first.obs_mean, first.obs_std, obs_clip=first.obs_clip)
-    return [
-        run_slot(task, policy, r.log_std, r.start, r.slot, r.frames, r.reset_seed, r.noise_seed) for r in requests
-    ]
+    return [run_slot(task, policy, r.log_std, r.start, r.slot, r.frames, r.reset_seed, r.noise_seed) for r in requests]
 
 
 @handles(Record)
 def _record(task: Task, spec: PolicySpec, requests: Sequence[Record]) -> list[Recorded]:
-    out = []
-    for r in requests:
-        episode_return, xpos, xquat = record_episode(
-            task, mean_policy(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seed
-        )
-        out.append(Recorded(episode_return=float(episode_return), frame_dt=task.info.frame_dt, xpos=xpos, xquat=xquat))
-    return out
+    return [
+        record_episode(task, mean_policy(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seed)
+        for r in requests
+    ]
+
+
+@handles(Simulate)
+def _simulate(task: Task, spec: PolicySpec, requests: Sequence[Simulate]) -> list[Simulated]:
+    env, info = task.env, task.info
+    if not isinstance(env, Imitation):
+        raise ValueError(f"samcon needs a tracking task, not {task.task_id}")
+    if any(r.offsets.shape[1] != info.act_dim for r in requests):
+        raise ValueError(f"{task.task_id} needs offsets of {info.act_dim} columns")
+    if any(len(r.start) and r.start.shape != (state_size(task),) for r in requests):
+        raise ValueError(f"{task.task_id} needs {state_size(task)}-long physics states")
+    return [simulate_window(env, task, r) for r in requests]
 
 
 @handles(Perturb)

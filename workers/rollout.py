@@ -1,51 +1,85 @@
-"""Episodes of a numpy policy in a MuJoCo task: returns, lengths and observation statistics."""
+"""Episodes of a policy in a MuJoCo task: returns, lengths, observation statistics, recordings."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Protocol
+
 import numpy as np
 
-from workers.contract.kinds import Evaluated
-from workers.contract.policies import NumpyPolicy
+from workers.contract.kinds import Evaluated, Recorded
 from workers.contract.tasks import Task
+from workers.motion.imitate import Imitation
+
+
+class Actor(Protocol):
+    """What a rollout calls once per step: the policy's action for an observation."""
+
+    @property
+    def reset_options(self) -> dict | None:
+        """What an episode's reset is given (tracking policies: the clip's start)."""
+
+    @property
+    def horizon(self) -> int | None:
+        """Steps after which the policy has nothing more to say."""
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray: ...
 
 
 def run_episode(
-    task: Task,
-    policy: NumpyPolicy,
-    seed: int,
-    obs_buffer: np.ndarray,
-    poses: tuple[np.ndarray, np.ndarray] | None = None,
+    task: Task, policy: Actor, seed: int, obs_buffer: np.ndarray, on_frame: Callable[[int], None] | None = None
 ) -> tuple[float, int]:
     """One episode from `reset(seed=seed)` to termination, truncation or the time limit.
 
-    Observations the policy saw are written to `obs_buffer` rows [0, length); with `poses`
-    (xpos and xquat buffers), every body's world pose to rows [0, length], after the reset first.
+    Observations the policy saw are written to `obs_buffer` rows [0, length); `on_frame(i)` is
+    called after the reset (i = 0) and after each step i.
     """
     env = task.env
-    obs, _ = env.reset(seed=int(seed))
-    total, max_steps = 0.0, task.info.max_episode_steps
-    if poses is not None:
-        poses[0][0], poses[1][0] = env.data.xpos, env.data.xquat
+    obs, _ = env.reset(seed=int(seed), options=policy.reset_options)
+    total, max_steps = 0.0, min(task.info.max_episode_steps, policy.horizon or task.info.max_episode_steps)
+    if on_frame is not None:
+        on_frame(0)
     for t in range(max_steps):
         obs_buffer[t] = obs
         obs, reward, terminated, truncated, _ = env.step(policy(obs))
         total += float(reward)
-        if poses is not None:
-            poses[0][t + 1], poses[1][t + 1] = env.data.xpos, env.data.xquat
+        if on_frame is not None:
+            on_frame(t + 1)
         if terminated or truncated:  # truncated: a clip that does not loop has ended
             return total, t + 1
     return total, max_steps
 
 
-def record_episode(task: Task, policy: NumpyPolicy, seed: int) -> tuple[float, np.ndarray, np.ndarray]:
-    """(return, xpos, xquat) of one episode, poses per frame from the reset on."""
-    frames, bodies = task.info.max_episode_steps + 1, task.env.model.nbody
+def record_episode(task: Task, policy: Actor, seed: int) -> Recorded:
+    """One episode's poses per frame from the reset on, and on a tracking task the reference's and
+    the tracking errors."""
+    env = task.env
+    tracked = isinstance(env, Imitation)
+    frames, bodies = task.info.max_episode_steps + 1, env.model.nbody
     xpos, xquat = np.empty((frames, bodies, 3)), np.empty((frames, bodies, 4))
-    total, length = run_episode(task, policy, seed, np.empty((frames, task.info.obs_dim)), (xpos, xquat))
-    return total, xpos[: length + 1], xquat[: length + 1]
+    ghost = (frames, bodies) if tracked else (0, 0)
+    ghost_xpos, ghost_xquat, errors = np.empty((*ghost, 3)), np.empty((*ghost, 4)), np.empty((ghost[0], 3))
+
+    def frame(i: int) -> None:
+        xpos[i], xquat[i] = env.data.xpos, env.data.xquat
+        if isinstance(env, Imitation):
+            ghost_xpos[i], ghost_xquat[i] = env.ghost.xpos, env.ghost.xquat
+            errors[i] = env.errors
+
+    total, length = run_episode(task, policy, seed, np.empty((frames, task.info.obs_dim)), frame)
+    kept = slice(0, length + 1 if tracked else 0)
+    return Recorded(
+        episode_return=float(total),
+        frame_dt=task.info.frame_dt,
+        xpos=xpos[: length + 1],
+        xquat=xquat[: length + 1],
+        ghost_xpos=ghost_xpos[kept],
+        ghost_xquat=ghost_xquat[kept],
+        errors=errors[kept],
+    )
 
 
-def evaluate(task: Task, policy: NumpyPolicy, seeds: np.ndarray) -> Evaluated:
+def evaluate(task: Task, policy: Actor, seeds: np.ndarray) -> Evaluated:
     """One episode per seed, in order."""
     max_steps, obs_dim = task.info.max_episode_steps, task.info.obs_dim
     returns = np.zeros(len(seeds))

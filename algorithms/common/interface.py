@@ -135,3 +135,4 @@ class AlgorithmSpec(Generic[P]):
     build: Callable[[P, TrialShape], Algorithm]
     # A resumed run may extend a budget only where this stays the same.
     horizon: Callable[[P, TrialShape], Horizon | None] = no_horizon
+    policies: tuple[str, ...] = ("linear", "mlp", "open_loop", "feedback")  # the policy types it takes

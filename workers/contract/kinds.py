@@ -178,20 +178,31 @@ class Collect(Request):
 
 
 class Recorded(Result):
-    """An episode's body poses (MuJoCo's xpos, and xquat as w x y z) per frame, the reset first."""
+    """An episode's body poses (MuJoCo's xpos, and xquat as w x y z) per frame, the reset first; on
+    a tracking task also the reference's (the ghost) and the tracking errors per frame (joint angle,
+    root, end effector), which other tasks leave empty."""
 
     episode_return: float
     frame_dt: float = Field(gt=0)
     xpos: Tensor3
     xquat: Tensor3
+    ghost_xpos: Tensor3
+    ghost_xquat: Tensor3
+    errors: Matrix
 
     @model_validator(mode="after")
     def _consistent(self) -> Recorded:
         frames, bodies, three = self.xpos.shape
         if frames < 1 or three != 3 or self.xquat.shape != (frames, bodies, 4):
             raise ValueError(f"xpos {self.xpos.shape} and xquat {self.xquat.shape} must be (frames, bodies, 3 and 4)")
-        if not all_finite(self.xpos, self.xquat, np.array(self.episode_return)):
-            raise ValueError("poses and the return must be finite")
+        tracked = self.ghost_xpos.shape[0] > 0
+        ghost = ((frames, bodies, 3), (frames, bodies, 4), (frames, 3)) if tracked else ((0, 0, 3), (0, 0, 4), (0, 3))
+        if (self.ghost_xpos.shape, self.ghost_xquat.shape, self.errors.shape) != ghost:
+            raise ValueError(f"the ghost's poses and the errors must be {ghost}")
+        if not all_finite(self.xpos, self.xquat, self.ghost_xpos, self.ghost_xquat, self.errors):
+            raise ValueError("poses and errors must be finite")
+        if not all_finite(np.array(self.episode_return)):
+            raise ValueError("the return must be finite")
         return self
 
 
@@ -250,4 +261,54 @@ class Perturb(Request):
         assert isinstance(result, Antithetic)
         if result.plus.returns.shape != self.seeds.shape or result.minus.returns.shape != self.seeds.shape:
             return f"not {len(self.seeds)} episodes each way"
+        return None
+
+
+class Simulated(Result):
+    """What one sampled window did: the actions applied, the tracking cost and errors per step, and
+    the physics state it ended in."""
+
+    actions: Matrix  # (steps, act_dim) the sampled offsets, clipped to the action bounds
+    cost: float = Field(ge=0)  # sum over steps of 1 - reward, and 1 per step the window lost to a fall
+    reward: float  # sum over the steps run
+    errors: Matrix  # (steps, 3) joint-angle, root and end-effector errors after each step
+    ended: bool  # the character fell (early termination) or the physics failed
+    end: Vector  # MuJoCo's integration state after the window
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Simulated:
+        if self.errors.shape != (self.actions.shape[0], 3) or self.actions.shape[0] < 1:
+            raise ValueError("errors must be (steps, 3) for at least one step of actions")
+        if not all_finite(self.actions, self.errors, self.end, np.array(self.reward)):
+            raise ValueError("a simulated window's numbers must be finite")
+        return self
+
+
+class Simulate(Request):
+    """samcon's sample: from physics state `start` (empty: the clip's start state), apply
+    offsets + sigma * noise for one window of control steps, the noise drawn from `noise_seed`, on a
+    tracking task."""
+
+    KIND: ClassVar[str] = "simulate"
+    RESULT: ClassVar[type[Result]] = Simulated
+    SHARED: ClassVar[tuple[str, ...]] = ("sigma",)
+    start: Vector
+    offsets: Matrix  # (window, act_dim) what the samples spread around
+    sigma: float = Field(ge=0)
+    noise_seed: int = Seed
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Simulate:
+        if not 1 <= self.offsets.shape[0] <= 1000 or not all_finite(self.offsets, self.start):
+            raise ValueError("offsets must be finite, 1 to 1000 steps, and the start state finite")
+        return self
+
+    def sample(self) -> np.ndarray:
+        return self.offsets + self.sigma * np.random.default_rng(self.noise_seed).standard_normal(self.offsets.shape)
+
+    def answered_by(self, result: Result) -> str | None:
+        assert isinstance(result, Simulated)
+        steps, act_dim = self.offsets.shape
+        if result.actions.shape[1] != act_dim or result.actions.shape[0] > steps:
+            return f"actions {result.actions.shape}, not up to {steps} steps of {act_dim}"
         return None

@@ -42,6 +42,9 @@ class ImitateOptions(BaseModel):
     reference_init: bool = Field(True, description="start each episode at a seeded random time of the clip")
     control_hz: float = Field(30.0, gt=0, le=1000, description="PD targets per second (DeepMimic: 30)")
     episode_seconds: float = Field(10.0, gt=0, le=3600, description="episode length for looping clips")
+    perturb_start: float = Field(
+        0.0, ge=0, le=10, description="standard deviation (m/s) of a push to the root at each episode start, seeded"
+    )
 
 
 class ImitateSpec(ImitateOptions):

@@ -28,12 +28,49 @@ class MlpPolicy(BaseModel):
     hidden: list[PositiveInt] = Field(default_factory=lambda: [64, 64], min_length=1, max_length=8)
 
 
-PolicySpec = Annotated[LinearPolicy | MlpPolicy, Field(discriminator="type")]
+# The deviation a feedback policy answers, of a tracking task's character from its reference: the
+# root's height, tilt (a rotation vector), linear and angular velocity, and the centre of mass's
+# horizontal offset from the root, in the root's heading frame (Terrain Runner's 12 numbers).
+REDUCED_STATE = 12
 
 
-def layout(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int) -> list[tuple[str, tuple[int, ...]]]:
+class OpenLoopPolicy(BaseModel):
+    """a = offsets[k] at control step k from a tracking task's clip start (zero after the last),
+    whatever the character does: what samcon reconstructs. Its episodes start at the clip's start."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    type: Literal["open_loop"] = "open_loop"
+    steps: PositiveInt = Field(le=100_000, description="control steps of the sequence (30 per second by default)")
+
+
+class FeedbackPolicy(BaseModel):
+    """a = M @ delta_s + a_hat(t) on a tracking task (Terrain Runner): a_hat is a samcon trial's
+    open-loop sequence, delta_s the reduced state's deviation from the reference, M = U @ V with
+    `rank`. Its episodes start at the clip's start."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    type: Literal["feedback"] = "feedback"
+    a_hat: str = Field(min_length=1, max_length=1000, description="a samcon trial folder: its sequence is a_hat")
+    rank: PositiveInt | None = Field(None, description="rank of M (none: full, act_dim x 12)")
+    # the sequence itself, (steps, act_dim), read from `a_hat` by the coordinator; it travels in jobs
+    offsets: tuple[tuple[float, ...], ...] = Field((), max_length=100_000)
+
+
+PolicySpec = Annotated[LinearPolicy | MlpPolicy | OpenLoopPolicy | FeedbackPolicy, Field(discriminator="type")]
+AnyPolicy = LinearPolicy | MlpPolicy | OpenLoopPolicy | FeedbackPolicy
+TRACKING_ONLY = ("open_loop", "feedback")  # policy types that need a tracking task
+
+
+def layout(spec: AnyPolicy, obs_dim: int, act_dim: int) -> list[tuple[str, tuple[int, ...]]]:
     """Names and shapes of the parameter arrays, in the order they are packed: `weights`, `bias`
-    for a linear policy; `weights0`, `bias0`, `weights1`, ... layer by layer for an MLP."""
+    for a linear policy; `weights0`, `bias0`, `weights1`, ... layer by layer for an MLP; `offsets`
+    for an open-loop sequence; `gain` (M), or `left` and `right` (U and V), for feedback."""
+    if isinstance(spec, OpenLoopPolicy):
+        return [("offsets", (spec.steps, act_dim))]
+    if isinstance(spec, FeedbackPolicy):
+        if spec.rank is None:
+            return [("gain", (act_dim, REDUCED_STATE))]
+        return [("left", (act_dim, spec.rank)), ("right", (spec.rank, REDUCED_STATE))]
     sizes = [obs_dim, *getattr(spec, "hidden", []), act_dim]
     pairs = list(zip(sizes[:-1], sizes[1:]))
     shapes: list[tuple[str, tuple[int, ...]]] = []
@@ -43,11 +80,11 @@ def layout(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int) -> list[t
     return shapes
 
 
-def num_params(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int) -> int:
+def num_params(spec: AnyPolicy, obs_dim: int, act_dim: int) -> int:
     return sum(int(np.prod(shape)) for _, shape in layout(spec, obs_dim, act_dim))
 
 
-def pack(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int, arrays: dict[str, np.ndarray]) -> np.ndarray:
+def pack(spec: AnyPolicy, obs_dim: int, act_dim: int, arrays: dict[str, np.ndarray]) -> np.ndarray:
     """The flat vector of named arrays, checked against the layout (the inverse of `unflatten`)."""
     expected = layout(spec, obs_dim, act_dim)
     got = [(name, tuple(np.shape(array))) for name, array in arrays.items()]
@@ -56,7 +93,7 @@ def pack(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int, arrays: dic
     return np.concatenate([np.asarray(array, dtype=np.float64).ravel() for array in arrays.values()])
 
 
-def unflatten(spec: LinearPolicy | MlpPolicy, obs_dim: int, act_dim: int, theta: np.ndarray) -> dict[str, np.ndarray]:
+def unflatten(spec: AnyPolicy, obs_dim: int, act_dim: int, theta: np.ndarray) -> dict[str, np.ndarray]:
     """Split a flat vector into contiguous named arrays (contiguity keeps BLAS on one code path)."""
     arrays, start = {}, 0
     for name, shape in layout(spec, obs_dim, act_dim):
@@ -77,6 +114,9 @@ class NumpyPolicy:
     first, as PPO's normalizer does. Without action bounds the output is the raw mean (PPO samples
     around it and clips only what it sends to the environment).
     """
+
+    reset_options = None  # episodes start as the task's reset puts them
+    horizon = None
 
     def __init__(
         self,

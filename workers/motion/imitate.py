@@ -115,11 +115,17 @@ class Imitation:
         span = self.clip.duration if self.clip.loop else self.clip.duration - self.dt
         return float(np.random.default_rng(seed).uniform(0.0, max(span, 0.0)))
 
-    def reset(self, seed: int) -> tuple[np.ndarray, dict]:
+    def reset(self, seed: int, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """The reference state at a seeded time (options {"time": t}: at t), pushed by
+        `perturb_start`."""
         mujoco.mj_resetData(self.model, self.data)
-        self.set_reference(self.data, self.start_time(seed))
+        self.set_reference(self.data, (options or {}).get("time", self.start_time(seed)))
+        if self.options.perturb_start:
+            push = np.random.default_rng([seed, 1]).standard_normal(3)
+            self.data.qvel[0:3] += self.options.perturb_start * push
         mujoco.mj_forward(self.model, self.data)
         self.set_reference(self.ghost, self.data.time)
+        self.reward()  # for the start state's errors
         return self.observation(), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -171,6 +177,25 @@ class Imitation:
                 (omega @ to_heading.T).ravel(),
                 [math.sin(phase), math.cos(phase)],
             ]
+        )
+
+    def deviation(self) -> np.ndarray:
+        """The reduced state of the character less the reference's (REDUCED_STATE numbers)."""
+        return self._reduced(self.data) - self._reduced(self.ghost)
+
+    def _reduced(self, data: mujoco.MjData) -> np.ndarray:
+        root = self.character.root_body
+        quat = data.xquat[root]
+        yaw = rotations.heading(quat)
+        c, s = math.cos(yaw), math.sin(yaw)
+        to_heading = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        tilt = np.empty(4)
+        mujoco.mju_mulQuat(tilt, np.array([math.cos(yaw / 2), 0.0, 0.0, -math.sin(yaw / 2)]), quat)
+        omega, v_com = data.cvel[root, :3], data.cvel[root, 3:]
+        velocity = v_com + np.cross(omega, data.xpos[root] - data.subtree_com[self.model.body_rootid[root]])
+        com = to_heading @ (data.subtree_com[root] - data.xpos[root])
+        return np.concatenate(
+            [[data.xpos[root, 2]], rotations.rotvec(tilt), to_heading @ velocity, to_heading @ omega, com[:2]]
         )
 
     def phase(self, t: float) -> float:

@@ -1,0 +1,179 @@
+"""The tracking sections of docs/results.md (docs/results.py calls `sections`): what samcon
+reconstructed, how often a feedback policy survives pushed starts, and PPO's progress.
+
+Numbers that training does not log are computed here with the workers' own code: the zero-offset
+baseline of a samcon trial, and a feedback policy's episodes on seeds it was not trained on.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import yaml
+
+from orchestrator import imitation
+from orchestrator.sweep import TrialConfig
+from workers.contract import wire
+from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated
+from workers.contract.motion import ImitateSpec
+from workers.contract.policies import layout
+from workers.contract.tasks import task_info
+from workers.handlers import JobRunner
+from workers.motion.clip import parse
+
+HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's generator in practice
+MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)
+
+
+def sections(runs: list[dict], out: Path) -> list[str]:
+    lines = ["# Tracking motion clips", ""]
+    samcon = [r for r in runs if r["algorithm"] == "samcon"]
+    feedback = [r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"]
+    ppo = [r for r in runs if r["algorithm"] == "ppo"]
+    if samcon:
+        lines += _samcon(samcon)
+    if feedback:
+        lines += _feedback(feedback)
+    for run in ppo:
+        lines += _ppo(run, out)
+    return lines
+
+
+def _trial(run: dict) -> tuple[Path, TrialConfig, ImitateSpec]:
+    folder = run["dir"] / "trials" / "c0-s0"
+    raw = yaml.safe_load((folder / "config.yaml").read_text())
+    config = TrialConfig.model_validate({k: v for k, v in raw.items() if k != "seed"})
+    task = imitation.resolve(config.task)
+    assert isinstance(task, ImitateSpec)
+    return folder, config, task
+
+
+def _run(job: wire.Job) -> list:
+    return list(JobRunner("docs").run(job).results)
+
+
+def _samcon(runs: list[dict]) -> list[str]:
+    lines = [
+        "## samcon: open-loop control reconstructed from the clip's start",
+        "",
+        "Tracking errors are means over the sequence's control steps (30 per second), after each step:",
+        "the mean joint-angle error, the root's position error and the mean end-effector (hands, feet)",
+        "position error. Zero offsets is PD control towards the reference alone, from the same start.",
+        "The tracking cost is the sum over steps of 1 - DeepMimic's reward.",
+        "",
+        "| clip | sweep file | steps (s) | samples x windows | joint angle (rad) | root (m) | end effector (m) "
+        "| cost | zero offsets: joint, root, end effector, cost | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        folder, config, task = _trial(run)
+        with np.load(folder / "best_policy.npz") as saved:
+            offsets, errors = saved["offsets"], saved["errors"]
+        steps, dt = len(offsets), task_info(task).frame_dt
+        zero = Simulate(start=np.zeros(0), offsets=np.zeros_like(offsets), sigma=0.0, noise_seed=0)
+        [base] = _run(wire.Job(job_id="docs/zero", task=task, policy=config.policy, requests=(zero,)))
+        assert isinstance(base, Simulated)
+        rows = run["trials"][0]
+        params = run["sweep"]["params"]
+        mean, zero_mean = errors.mean(axis=0), base.errors.mean(axis=0)
+        fell = " (fell)" if base.ended else ""
+        lines.append(
+            f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {steps} ({steps * dt:.2f}) "
+            f"| {params['samples']} x {len(rows)} | {mean[0]:.3f} | {mean[1]:.3f} | {mean[2]:.3f} "
+            f"| {rows[-1]['best_cost']:.2f} | {zero_mean[0]:.3f}, {zero_mean[1]:.3f}, {zero_mean[2]:.3f}, "
+            f"{base.cost:.2f}{fell} | {rows[-1]['elapsed_s']:.0f} s |"
+        )
+    return [*lines, ""]
+
+
+def _survival(task: ImitateSpec, policy, params: np.ndarray) -> tuple[float, float]:
+    """Share of held-out pushed starts that reach the episode's end, and their mean return."""
+    info = task_info(task)
+    request = Evaluate(
+        params=params, obs_mean=np.zeros(info.obs_dim), obs_std=np.ones(info.obs_dim), seeds=HELD_OUT_SEEDS
+    )
+    [done] = _run(wire.Job(job_id="docs/feedback", task=task, policy=policy, requests=(request,)))
+    assert isinstance(done, Evaluated)
+    return float(np.mean(done.lengths == info.max_episode_steps)), float(done.returns.mean())
+
+
+def task_clip_duration(task: ImitateSpec) -> float:
+    return parse(task.clip_text, task.clip).duration
+
+
+def _feedback(runs: list[dict]) -> list[str]:
+    lines = [
+        "## A feedback policy around samcon's walk",
+        "",
+        f"Episodes start at the clip's start with the root pushed (`perturb_start`, m/s, seeded) and last "
+        f"`episode_seconds`; a start survives when no body but the feet touches the ground until then. "
+        f"{len(HELD_OUT_SEEDS)} pushed starts the training never saw, for the best policy found and for "
+        f"the open-loop sequence alone (M = 0):",
+        "",
+        "| sweep file | push (m/s) | clip cycles | M | survived: feedback | open loop alone "
+        "| mean return: feedback | open loop alone | env steps of training | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        folder, config, task = _trial(run)
+        policy = imitation.resolve_policy(config.policy, task)
+        info = task_info(task)
+        with np.load(folder / "best_policy.npz") as saved:
+            params = np.concatenate([saved[name].ravel() for name, _ in layout(policy, info.obs_dim, info.act_dim)])
+        closed, opened = _survival(task, policy, params), _survival(task, policy, np.zeros_like(params))
+        rows = run["trials"][0]
+        seconds = info.max_episode_steps * info.frame_dt
+        cycles = seconds / task_clip_duration(task)
+        shape = "full" if getattr(policy, "rank", None) is None else f"rank {policy.rank}"
+        lines.append(
+            f"| `experiments/{run['sweep']['name']}.yaml` | {task.perturb_start:g} | {cycles:.1f} ({seconds:.1f} s) "
+            f"| {shape} "
+            f"| {closed[0]:.0%} | {opened[0]:.0%} | {closed[1]:.1f} | {opened[1]:.1f} | {rows[-1]['env_steps']:,} "
+            f"| {rows[-1]['elapsed_s']:.0f} s |"
+        )
+    return [*lines, ""]
+
+
+def _ppo(run: dict, out: Path) -> list[str]:
+    rows = run["trials"][0]
+    name = run["sweep"]["name"]
+    clip = run["task"]["imitate"]
+    with_length = [r for r in rows if r.get("mean_length")]
+    steps = np.array([r["env_steps"] for r in with_length])
+    lengths = np.array([r["mean_length"] for r in with_length])
+    rewards = np.array([r["mean_return"] / r["mean_length"] for r in with_length])
+    lines = [
+        f"## PPO tracking {clip} (DeepMimic's setting)",
+        "",
+        f"`experiments/{name}.yaml`: {rows[-1]['env_steps']:,} env steps in {rows[-1]['elapsed_s'] / 60:.0f} minutes. "
+        "Per batch, the mean length (control steps at 30 Hz; the limit is 300) and the mean reward per step of "
+        "the episodes that ended in it, and the deterministic evaluation's mean return; "
+        "the values at the first batch past each milestone:",
+        "",
+        "| env steps | mean episode length | mean reward per step | evaluation return |",
+        "|---|---|---|---|",
+    ]
+    for milestone in MILESTONES:
+        at = next((r for r in rows if r["env_steps"] >= milestone and r.get("mean_length")), None)
+        if at is None:
+            break
+        upto = rows[: rows.index(at) + 1]
+        evaluated = [r["eval_return"] for r in upto if r.get("eval_return") is not None]
+        evaluation = f"{evaluated[-1]:.1f}" if evaluated else "-"
+        reward = at["mean_return"] / at["mean_length"]
+        lines.append(f"| {at['env_steps']:,} | {at['mean_length']:.1f} | {reward:.3f} | {evaluation} |")
+    figure, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
+    left.plot(steps, lengths, color="tab:blue")
+    left.set_xlabel("env steps")
+    left.set_ylabel("mean episode length (steps)")
+    right.plot(steps, rewards, color="tab:orange")
+    right.set_xlabel("env steps")
+    right.set_ylabel("mean reward per step")
+    figure.suptitle(f"PPO tracking {clip}")
+    figure.tight_layout()
+    picture = out / f"results-ppo-{clip}.png"
+    figure.savefig(picture, dpi=100)
+    plt.close(figure)
+    return [*lines, "", f"![PPO's episode length and reward per step against env steps on {clip}]({picture.name})", ""]

@@ -1,0 +1,43 @@
+"""samcon's window: one sample of PD-target offsets simulated from a kept state."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from workers.collect import STATE_SPEC, state_size
+from workers.contract.kinds import Simulate, Simulated
+from workers.contract.tasks import Task
+from workers.motion.control import FROM_CLIP_START
+from workers.motion.imitate import Imitation
+
+
+def simulate_window(env: Imitation, task: Task, request: Simulate) -> Simulated:
+    info = task.info
+    if len(request.start):
+        mujoco.mj_setState(env.model, env.data, request.start, STATE_SPEC)
+    else:
+        env.reset(0, FROM_CLIP_START)
+    start = np.empty(state_size(task))
+    mujoco.mj_getState(env.model, env.data, start, STATE_SPEC)
+    actions = np.clip(request.sample(), info.act_low, info.act_high)
+    window = len(actions)
+    errors = np.zeros((window, 3))
+    cost = reward = 0.0
+    ended = False
+    steps = window
+    for k in range(window):
+        _, r, terminated, truncated, _ = env.step(actions[k])
+        cost, reward, errors[k] = cost + 1.0 - r, reward + r, env.errors
+        if terminated:  # a fall costs the window's remaining steps in full
+            ended, cost, steps = True, cost + window - k - 1, k + 1
+            break
+        if truncated:  # a clip that does not loop has ended
+            steps = k + 1
+            break
+    end = np.empty(state_size(task))
+    mujoco.mj_getState(env.model, env.data, end, STATE_SPEC)
+    if not (np.isfinite(end).all() and np.isfinite(errors).all()):  # failed physics: a fall where it started
+        end, errors, ended, cost, reward = start, np.zeros((window, 3)), True, float(window), 0.0
+        steps = window
+    return Simulated(actions=actions[:steps], cost=cost, reward=reward, errors=errors[:steps], ended=ended, end=end)
