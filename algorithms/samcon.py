@@ -47,7 +47,7 @@ class SamconMetrics(Metrics):
     joint_error: float = internal("mean joint-angle error (rad) of the best path over this window")
     root_error: float = internal("mean root position error (m) of the best path over this window")
     end_effector_error: float = internal("mean end-effector position error (m) of the best path over this window")
-    best_cost: float = internal("total tracking cost of the best path so far")
+    best_cost: float = reported("total tracking cost of the best path so far")
     fell: float = reported("share of this window's samples that fell")
     steps_done: int = reported("control steps of the sequence reconstructed so far")
 

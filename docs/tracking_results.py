@@ -60,8 +60,10 @@ def _samcon(runs: list[dict]) -> list[str]:
         "",
         "Tracking errors are means over the sequence's control steps (30 per second), after each step:",
         "the mean joint-angle error, the root's position error and the mean end-effector (hands, feet)",
-        "position error. Zero offsets is PD control towards the reference alone, from the same start.",
-        "The tracking cost is the sum over steps of 1 - DeepMimic's reward.",
+        "position error. Zero offsets is PD control towards the reference alone, from the same start",
+        "(its errors until it fell). The tracking cost is the sum over steps of 1 - DeepMimic's reward,",
+        "and a full step's cost for each step a fall took from a window. Wall time on this machine's 2",
+        "cores, coordinator and 2 local workers.",
         "",
         "| clip | sweep file | steps (s) | samples x windows | joint angle (rad) | root (m) | end effector (m) "
         "| cost | zero offsets: joint, root, end effector, cost | wall time |",
@@ -78,7 +80,7 @@ def _samcon(runs: list[dict]) -> list[str]:
         rows = run["trials"][0]
         params = run["sweep"]["params"]
         mean, zero_mean = errors.mean(axis=0), base.errors.mean(axis=0)
-        fell = " (fell)" if base.ended else ""
+        fell = f" (fell at step {len(base.errors)})" if base.ended else ""
         lines.append(
             f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {steps} ({steps * dt:.2f}) "
             f"| {params['samples']} x {len(rows)} | {mean[0]:.3f} | {mean[1]:.3f} | {mean[2]:.3f} "
@@ -88,18 +90,21 @@ def _samcon(runs: list[dict]) -> list[str]:
     return [*lines, ""]
 
 
-def _survival(task: ImitateSpec, policy, params: np.ndarray) -> tuple[float, float]:
-    """Share of held-out pushed starts that reach the episode's end, and their mean return."""
+def _survival(task: ImitateSpec, policy, params: np.ndarray) -> str:
+    """Of held-out pushed starts: the share that reach the episode's end, the share that walk one
+    cycle, and their mean length."""
     info = task_info(task)
     request = Evaluate(
         params=params, obs_mean=np.zeros(info.obs_dim), obs_std=np.ones(info.obs_dim), seeds=HELD_OUT_SEEDS
     )
     [done] = _run(wire.Job(job_id="docs/feedback", task=task, policy=policy, requests=(request,)))
     assert isinstance(done, Evaluated)
-    return float(np.mean(done.lengths == info.max_episode_steps)), float(done.returns.mean())
+    cycle = round(clip_duration(task) / info.frame_dt)
+    whole, one = np.mean(done.lengths == info.max_episode_steps), np.mean(done.lengths >= cycle)
+    return f"{whole:.0%}, {one:.0%}, {done.lengths.mean():.0f} steps"
 
 
-def task_clip_duration(task: ImitateSpec) -> float:
+def clip_duration(task: ImitateSpec) -> float:
     return parse(task.clip_text, task.clip).duration
 
 
@@ -112,9 +117,9 @@ def _feedback(runs: list[dict]) -> list[str]:
         f"{len(HELD_OUT_SEEDS)} pushed starts the training never saw, for the best policy found and for "
         f"the open-loop sequence alone (M = 0):",
         "",
-        "| sweep file | push (m/s) | clip cycles | M | survived: feedback | open loop alone "
-        "| mean return: feedback | open loop alone | env steps of training | wall time |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| sweep file | push (m/s) | episode: clip cycles | M | feedback: survived, walked a cycle, mean length "
+        "| open loop alone: the same | env steps of training | wall time |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -125,12 +130,12 @@ def _feedback(runs: list[dict]) -> list[str]:
         closed, opened = _survival(task, policy, params), _survival(task, policy, np.zeros_like(params))
         rows = run["trials"][0]
         seconds = info.max_episode_steps * info.frame_dt
-        cycles = seconds / task_clip_duration(task)
+        cycles = seconds / clip_duration(task)
         shape = "full" if getattr(policy, "rank", None) is None else f"rank {policy.rank}"
         lines.append(
             f"| `experiments/{run['sweep']['name']}.yaml` | {task.perturb_start:g} | {cycles:.1f} ({seconds:.1f} s) "
             f"| {shape} "
-            f"| {closed[0]:.0%} | {opened[0]:.0%} | {closed[1]:.1f} | {opened[1]:.1f} | {rows[-1]['env_steps']:,} "
+            f"| {closed} | {opened} | {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
         )
     return [*lines, ""]

@@ -6,5 +6,5 @@ task: {imitate: spinkick, reference_init: false}
 policy: {type: open_loop, steps: 38}
 seeds: [0]
 budget: {iterations: 1000}  # samcon stops when the sequence is complete
-params: {window: 3, samples: 400, keep: 20, sigma: 0.1}
+params: {window: 3, samples: 1000, keep: 50, sigma: 0.1}
 dashboard: {motion_every: 5}

@@ -22,7 +22,7 @@ every trial at once, so trials compare side by side;
 motion/log says which iteration and return each stretch shows. The model's geoms are logged once
 per trial under motion/<id>/<body>/; on a tracking task the clip's reference pose, a translucent
 ghost, moves beside the character under motion/<id>/ghost/, and the tracking errors per frame are
-under motion/<id>/errors.
+under motion/<id>/errors/i<iteration>.
 
 A resumed run continues both recordings: the same recording ids (dashboard/recordings.json), in
 new part files (curves-<part>.rrd, motion-<part>.rrd) that a viewer merges into one history. A
@@ -240,7 +240,8 @@ class Dashboard:
             "motion/log", rr.TextLog(f"{trial.spec.id} iteration {iteration}: return {motion.episode_return:.1f}")
         )
         model = self._models[trial.spec.task].model
-        scene.log_recorded(self.motion, f"motion/{trial.spec.id}", model, start, motion)
+        root = f"motion/{trial.spec.id}"
+        scene.log_recorded(self.motion, root, model, start, motion, f"{root}/errors/i{iteration}")
         if len(motion.errors):
             self.curves.reset_time()
             self.curves.set_time("iteration", sequence=iteration)

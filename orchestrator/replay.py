@@ -92,7 +92,7 @@ def record(config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recor
     tracking = isinstance(job.task, ImitateSpec)
     rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1], tracking=tracking))
     scene.log_scene(rec, root, task.env.model, tracking)
-    scene.log_recorded(rec, root, task.env.model, 0.0, motion)
+    scene.log_recorded(rec, root, task.env.model, 0.0, motion, f"{root}/errors")
     task.env.close()
     return motion
 

@@ -103,16 +103,16 @@ def log_scene(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, trackin
         log_geometry(rec, f"{root}/ghost", model, ghost=True)
 
 
-def log_recorded(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, start: float, motion: Recorded) -> None:
-    """A recorded episode from `start` seconds on the motion timeline: the character's bodies, the
-    ghost's where there is one, and the tracking errors per frame under `root`/errors."""
+def log_recorded(
+    rec: rr.RecordingStream, root: str, model: mujoco.MjModel, start: float, motion: Recorded, errors: str
+) -> None:
+    """A recorded episode from `start` seconds on the motion timeline: the character's bodies, and
+    where there is one the ghost's, and the tracking errors per frame under `errors` (an entity per
+    recording, so that a plot does not join one recording's errors to the next one's)."""
     times = start + motion.frame_dt * np.arange(len(motion.xpos))
     log_motion(rec, root, model, times, motion.xpos, motion.xquat)
     if len(motion.ghost_xpos):
         log_motion(rec, f"{root}/ghost", model, times, motion.ghost_xpos, motion.ghost_xquat)
-        rec.log(f"{root}/errors", rr.SeriesLines(names=list(ERROR_NAMES)), static=True)
-        rec.send_columns(
-            f"{root}/errors",
-            indexes=[rr.TimeColumn("motion", duration=times)],
-            columns=rr.Scalars.columns(scalars=motion.errors),
-        )
+        rec.log(errors, rr.SeriesLines(names=list(ERROR_NAMES)), static=True)
+        index = [rr.TimeColumn("motion", duration=times)]
+        rec.send_columns(errors, indexes=index, columns=rr.Scalars.columns(scalars=motion.errors))

@@ -211,7 +211,7 @@ def test_the_ghost_and_the_tracking_errors_are_in_the_recordings_and_the_replay(
         ghost = f"/motion/c0-s0/ghost/{body}"
         assert motion.rows[ghost] == frames and any(k.startswith(ghost + "/") for k in motion.static), body
     assert "/motion/c0-s0/ghost/floor" not in motion.static  # the ghost has the character's bodies only
-    assert motion.rows["/motion/c0-s0/errors"] == frames
+    assert motion.rows["/motion/c0-s0/errors/i8"] == frames  # samcon's trial ends after its 8th window
     assert curves.rows["/trials/tracking/c0-s0"] == 1  # one motion recording: when the trial ended
     [scalars] = [v for k, v in curves.columns.items() if k.startswith("/trials/tracking/c0-s0:") and "Scalars" in k]
     with np.load(samcon_trial / "best_policy.npz") as saved:

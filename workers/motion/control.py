@@ -12,10 +12,15 @@ from workers.motion.imitate import Imitation
 FROM_CLIP_START = {"time": 0.0}  # reset options that start an episode at the clip's start
 
 
+def control_step(env: Imitation) -> int:
+    """The control step now, counted from the clip's start."""
+    return int(env.data.time / env.dt + 0.5)
+
+
 def a_hat_row(env: Imitation, steps: int) -> int | None:
     """The row of a `steps`-long sequence (from the clip's start) for the control step now: past the
     end of a looping clip's sequence that covers a cycle, its last cycle repeats; else none."""
-    k = int(env.data.time / env.dt + 0.5)
+    k = control_step(env)
     if k < steps:
         return k
     cycle = round(env.clip.duration / env.dt) if env.clip.loop else 0
@@ -33,7 +38,7 @@ class OpenLoop:
         self._zero = np.zeros(offsets.shape[1])
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        k = int(self.env.data.time / self.env.dt + 0.5)
+        k = control_step(self.env)
         return np.clip(self.offsets[k] if k < len(self.offsets) else self._zero, self.low, self.high)
 
 
