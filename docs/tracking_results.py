@@ -38,7 +38,28 @@ def sections(runs: list[dict], out: Path) -> list[str]:
         lines += _feedback(feedback)
     for run in ppo:
         lines += _ppo(run, out)
-    return lines
+    return lines + _pictures(runs, out)
+
+
+def _pictures(runs: list[dict], out: Path) -> list[str]:
+    """The pictures `docs/render_dashboard.py RUN_DIR --name tracking-<run name>` made, where there are some."""
+    lines = []
+    for run in runs:
+        name = run["sweep"]["name"]
+        for view in ("motion", "curves"):
+            picture = out / f"tracking-{name}-{view}.png"
+            if picture.exists():
+                lines += [f"![{name}: the {view} recording]({picture.name})", ""]
+    if not lines:
+        return []
+    return [
+        "## Pictures",
+        "",
+        "The character (orange) and its ghost (the clip's reference, blue) at the end of the runs, and",
+        "their curves, rendered headless by `python docs/render_dashboard.py RUN_DIR --name tracking-NAME`:",
+        "",
+        *lines,
+    ]
 
 
 def _trial(run: dict) -> tuple[Path, TrialConfig, ImitateSpec]:

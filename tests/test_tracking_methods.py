@@ -275,3 +275,49 @@ def test_resume_refuses_a_clip_file_that_changed_since_the_checkpoint(tmp_path):
     resumed = run_cli("resume", str(run_dir), "-o", "budget.iterations=4", "--in-process")
     message = " ".join(resumed.stdout.split())
     assert resumed.returncode == 2 and "the clip, character or a_hat files of trial c0-s0 changed" in message, message
+
+
+def test_tracking_jobs_round_trip_and_malformed_ones_get_a_job_error_naming_the_problem():
+    task = resolve(ImitateConfig(**WALK))
+    simulate = Simulate(start=np.zeros(0), offsets=np.zeros((3, 28)), sigma=0.1, noise_seed=5)
+    feedback_policy = FeedbackPolicy(a_hat="somewhere", rank=2, offsets=((0.5,) * 28,) * 3)
+    record = Record(params=np.zeros(28 * 2 + 2 * 12), obs_mean=np.zeros(225), obs_std=np.ones(225), seed=1)
+    for policy, request in ((OpenLoopPolicy(steps=3), simulate), (feedback_policy, record)):
+        job = wire.Job(job_id="t/rt", task=task, policy=policy, requests=(request,))
+        decoded = wire.decode(wire.encode(job), wire.Job)
+        assert decoded.policy == policy and decoded.task == task
+    decoded_simulate = wire.decode(
+        wire.encode(wire.Job(job_id="t/rt", task=task, policy=OpenLoopPolicy(steps=3), requests=(simulate,))), wire.Job
+    ).requests[0]
+    assert isinstance(decoded_simulate, Simulate)
+    np.testing.assert_array_equal(decoded_simulate.sample(), simulate.sample())  # the noise comes from the seed
+
+    runner = JobRunner("test")
+    cases = {
+        "a start state of another size": (
+            OpenLoopPolicy(steps=3),
+            Simulate(start=np.zeros(5), offsets=np.zeros((3, 28)), sigma=0.1, noise_seed=5),
+            "-long physics states",
+        ),
+        "offsets of another width": (
+            OpenLoopPolicy(steps=3),
+            Simulate(start=np.zeros(0), offsets=np.zeros((3, 7)), sigma=0.1, noise_seed=5),
+            "needs offsets of 28 columns",
+        ),
+        "a_hat of another width": (
+            feedback_policy.model_copy(update={"offsets": ((0.5,) * 7,) * 3}),
+            record,
+            "needs a_hat of (steps, 28)",
+        ),
+        "samcon on a gymnasium task": (OpenLoopPolicy(steps=3), simulate, "samcon needs a tracking task"),
+    }
+    for name, (policy, request, expected) in cases.items():
+        on = "Hopper-v5" if "gymnasium" in name else task
+        ok, payload = runner.handle(wire.encode(wire.Job(job_id="t/bad", task=on, policy=policy, requests=(request,))))
+        error = wire.decode(payload, wire.JobError)
+        assert not ok and expected in error.reason, (name, error.reason)
+    with pytest.raises(ValueError, match="offsets must be finite"):
+        Simulate(start=np.zeros(0), offsets=np.full((3, 28), np.nan), sigma=0.1, noise_seed=5)
+    poses = {"episode_return": 1.0, "frame_dt": 0.03, "xpos": np.zeros((2, 3, 3)), "xquat": np.zeros((2, 3, 4))}
+    with pytest.raises(ValueError, match="the ghost's poses and the errors must be"):
+        Recorded(**poses, ghost_xpos=np.zeros((2, 3, 3)), ghost_xquat=np.zeros((2, 3, 4)), errors=np.zeros((1, 3)))
