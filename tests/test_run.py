@@ -98,8 +98,10 @@ def test_external_workers_serve_a_workers_0_run_and_one_fails_mid_run(sweep_file
     supervisors = [popen_cli("worker", "--connect", endpoint, "--procs", "1") for _ in range(2)]
     try:
         victim = _worker_child(supervisors[0].pid)
-        for line in supervisors[0].stdout:  # the victim has joined once it says it serves
-            if line.startswith("worker "):
+        seen = []  # the coordinator's output until it has seen both workers join
+        for line in coordinator.stdout:
+            seen.append(line)
+            if "(2 connected)" in line:
                 break
         first = run_dir / "trials" / "c0-s0" / "metrics.jsonl"
         deadline = time.monotonic() + 120
@@ -107,7 +109,7 @@ def test_external_workers_serve_a_workers_0_run_and_one_fails_mid_run(sweep_file
             time.sleep(0.05)
         os.kill(victim, fault)  # a frozen worker is noticed when its 3 s lease runs out
         assert coordinator.poll() is None, "the run ended before the worker was killed"
-        output, _ = coordinator.communicate(timeout=180)
+        output = "".join(seen) + coordinator.communicate(timeout=180)[0]
         assert coordinator.returncode == 0, output
         if fault == signal.SIGKILL:  # a frozen one may be noticed only after the run ends (3 s lease)
             assert "left; " in output, output
