@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from algorithms.common.interface import TrialShape
+from algorithms.samcon import Samcon, SamconParams
 from orchestrator import sweep
 from orchestrator.imitation import ImitateConfig, clip_file, resolve
 from tests.conftest import ROOT, popen_cli, read_metrics, run_cli
@@ -321,3 +323,33 @@ def test_tracking_jobs_round_trip_and_malformed_ones_get_a_job_error_naming_the_
     poses = {"episode_return": 1.0, "frame_dt": 0.03, "xpos": np.zeros((2, 3, 3)), "xquat": np.zeros((2, 3, 4))}
     with pytest.raises(ValueError, match="the ghost's poses and the errors must be"):
         Recorded(**poses, ghost_xpos=np.zeros((2, 3, 3)), ghost_xquat=np.zeros((2, 3, 4)), errors=np.zeros((1, 3)))
+
+
+def test_samcon_keeps_the_cheapest_paths_and_those_that_fell_only_when_nothing_else_is_left():
+    shape = TrialShape(
+        obs_dim=225,
+        act_dim=2,
+        policy=OpenLoopPolicy(steps=6),
+        n_params=12,
+        seed=0,
+        episodes=None,
+        env_steps=None,
+        iterations=None,
+    )
+    samcon = Samcon(SamconParams(window=3, samples=4, keep=2, sigma=0.1), shape)
+
+    def window(cost: float, ended: bool) -> Simulated:
+        rows = np.full((3, 2), cost)
+        return Simulated(
+            actions=rows, cost=cost, reward=3 - cost, errors=np.zeros((3, 3)), ended=ended, end=np.full(4, cost)
+        )
+
+    samcon.ask()
+    samcon.tell([window(0.5, True), window(2.0, False), window(1.0, False), window(0.1, True)])
+    assert [p.cost for p in samcon.paths] == [1.0, 2.0]  # the falls were cheaper, and are dropped
+    samcon.ask()
+    samcon.tell([window(0.5, True), window(0.7, True), window(0.2, True), window(0.9, True)])
+    assert [(p.cost, p.ended) for p in samcon.paths] == [(1.2, True), (1.5, True)]  # all fell: the cheapest
+    assert samcon.stop() == "the sequence is complete"
+    best = samcon.policies()["best"]
+    np.testing.assert_array_equal(best.params.reshape(6, 2), np.vstack([np.full((3, 2), 1.0), np.full((3, 2), 0.2)]))
