@@ -13,12 +13,11 @@ import argparse
 import time
 from pathlib import Path
 
-import yaml
 from rerun.experimental import ViewerClient
 
 from orchestrator import imitation
 from orchestrator.dashboard import motion_segment_s, rerun_binary
-from orchestrator.sweep import TrialConfig
+from orchestrator.replay import trial_config
 
 
 def main() -> None:
@@ -29,10 +28,8 @@ def main() -> None:
     parser.add_argument("--at", type=float, default=2.0, help="seconds into the last recorded motion")
     args = parser.parse_args()
     folder = args.run_dir / "dashboard"
-    tasks = []
-    for path in (args.run_dir / "trials").glob("*/config.yaml"):
-        config = {key: value for key, value in yaml.safe_load(path.read_text()).items() if key != "seed"}
-        tasks.append(imitation.resolve(TrialConfig.model_validate(config).task))
+    folders = [path.parent for path in (args.run_dir / "trials").glob("*/config.yaml")]
+    tasks = [imitation.resolve(trial_config(folder).task) for folder in folders]
     kept = [int(p.stem) for p in (folder / "policies").glob("*/*.npz")]
     curves, motion = args.out / f"{args.name}-curves.png", args.out / f"{args.name}-motion.png"
     viewer = ViewerClient.spawn(headless=True, port=9877, hide_welcome_screen=True, executable_path=rerun_binary())

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-import yaml
 
 from orchestrator import imitation
+from orchestrator.replay import trial_config
 from orchestrator.sweep import TrialConfig
 from workers.contract import wire
 from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated
@@ -64,8 +64,7 @@ def _pictures(runs: list[dict], out: Path) -> list[str]:
 
 def _trial(run: dict) -> tuple[Path, TrialConfig, ImitateSpec]:
     folder = run["dir"] / "trials" / "c0-s0"
-    raw = yaml.safe_load((folder / "config.yaml").read_text())
-    config = TrialConfig.model_validate({k: v for k, v in raw.items() if k != "seed"})
+    config = trial_config(folder)
     task = imitation.resolve(config.task)
     assert isinstance(task, ImitateSpec)
     return folder, config, task

@@ -43,16 +43,21 @@ def policy_file(run_dir: Path, trial_id: str, iteration: int | None) -> Path:
     return path
 
 
+def trial_config(folder: Path) -> TrialConfig:
+    """A trial folder's config.yaml (its config and seed) as a TrialConfig; raises UserError."""
+    config_path = folder / "config.yaml"
+    try:
+        raw = yaml.safe_load(config_path.read_text())
+        return TrialConfig.model_validate({k: v for k, v in raw.items() if k != "seed"})
+    except (OSError, yaml.YAMLError, ValidationError, AttributeError) as exc:
+        raise UserError(f"{config_path}: not a trial config: {exc}") from None
+
+
 def motion_job(
     run_dir: Path, trial_id: str, iteration: int | None, seed: int
 ) -> tuple[TrialConfig, wire.Job]:
-    config_path = run_dir / "trials" / trial_id / "config.yaml"
     path = policy_file(run_dir, trial_id, iteration)
-    try:
-        raw = yaml.safe_load(config_path.read_text())
-        config = TrialConfig.model_validate({k: v for k, v in raw.items() if k != "seed"})
-    except (OSError, yaml.YAMLError, ValidationError, AttributeError) as exc:
-        raise UserError(f"{config_path}: not a trial config: {exc}") from None
+    config = trial_config(run_dir / "trials" / trial_id)
     task = imitation.resolve(config.task)
     policy = imitation.resolve_policy(config.policy, task)
     info = task_info(task)

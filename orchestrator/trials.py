@@ -79,6 +79,10 @@ class Trial:
         # Per kind: worker seconds per request, judged by the last iteration, for batching.
         self._seconds_per_request: dict[str, float] = {}
         self.checkpoint: int | None = None  # iteration of the newest checkpoint on disk
+        self._inputs: str | None = None  # digest of what a tracking task's files held
+        if isinstance(spec.task, ImitateSpec):
+            inputs = spec.task.model_dump_json() + TypeAdapter(PolicySpec).dump_json(spec.policy).decode()
+            self._inputs = hashlib.sha256(inputs.encode()).hexdigest()
 
     @property
     def active(self) -> bool:
@@ -199,10 +203,7 @@ class Trial:
         (a resumed run may extend the budget), and on a tracking task a digest of what the config's
         files held (the clip, the character, a feedback policy's a_hat)."""
         meta = {"trial": self.spec.id, "config": self.spec.config.model_dump(mode="json", exclude={"budget"})}
-        if isinstance(self.spec.task, ImitateSpec):
-            inputs = self.spec.task.model_dump_json() + TypeAdapter(PolicySpec).dump_json(self.spec.policy).decode()
-            meta["inputs"] = hashlib.sha256(inputs.encode()).hexdigest()
-        return meta
+        return meta if self._inputs is None else meta | {"inputs": self._inputs}
 
     def fail(self, reason: str) -> None:
         self.status, self.reason = "failed", reason
@@ -347,13 +348,14 @@ def restore_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> 
     meta, state = found
     path = rundir.checkpoint_dir(trial.spec.id) / f"{meta['iteration']:08d}.ckpt"
     for key, value in trial.checkpoint_meta().items():
-        if meta.get(key) != value and key == "inputs":
+        if meta.get(key) == value:
+            continue
+        if key == "inputs":
             raise UserError(
                 f"{path}: the clip, character or a_hat files of trial {trial.spec.id} changed since this "
                 "checkpoint was written; restore them to resume"
             )
-        if meta.get(key) != value:
-            raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")
+        raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")
     try:
         trial.restore(state)
     except (KeyError, IndexError, TypeError, AttributeError, ValueError, RuntimeError) as exc:  # intact, not its state

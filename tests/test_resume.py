@@ -94,6 +94,19 @@ def gone(pid: int) -> bool:
         return True
 
 
+def killed_and_resumed(path: Path, run_dir: Path, kill_points: list) -> tuple[int, str]:
+    """Run the sweep on 2 workers, kill -9 the coordinator at each point and resume it; the last
+    resume's exit code and output."""
+    proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
+    for point in kill_points:
+        wait_for(point, proc)
+        proc.kill()
+        proc.wait()
+        proc = popen_cli("resume", str(run_dir), "--workers", "2")
+    output, _ = proc.communicate(timeout=240)
+    return proc.returncode, output
+
+
 @pytest.mark.parametrize("base", [CMA, PPO], ids=["cma_es", "ppo"])
 def test_kill_9_at_several_points_then_resume_gives_the_same_files(tmp_path, base):
     path = write(tmp_path, base)
@@ -102,19 +115,13 @@ def test_kill_9_at_several_points_then_resume_gives_the_same_files(tmp_path, bas
     assert result.returncode == 0, result.stdout + result.stderr
 
     run_dir = tmp_path / "killed"
-    proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
     kill_points = [
         lambda: metrics_rows(run_dir) >= 2,  # before the first checkpoint: the trial restarts
         lambda: checkpoint_written(run_dir, 3),  # just as a checkpoint lands
         lambda: metrics_rows(run_dir) >= 5,  # mid-way between two checkpoints
     ]
-    for point in kill_points:
-        wait_for(point, proc)
-        proc.kill()
-        proc.wait()
-        proc = popen_cli("resume", str(run_dir), "--workers", "2")
-    output, _ = proc.communicate(timeout=240)
-    assert proc.returncode == 0, output
+    returncode, output = killed_and_resumed(path, run_dir, kill_points)
+    assert returncode == 0, output
     assert_same_results(run_dir, reference)
 
 

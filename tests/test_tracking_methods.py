@@ -12,9 +12,9 @@ from algorithms.common.interface import TrialShape
 from algorithms.samcon import Samcon, SamconParams
 from orchestrator import sweep
 from orchestrator.imitation import ImitateConfig, clip_file, resolve
-from tests.conftest import ROOT, popen_cli, read_metrics, run_cli
+from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_dashboard import Recording
-from tests.test_resume import assert_same_results, checkpoint_written, metrics_rows, wait_for, write
+from tests.test_resume import assert_same_results, checkpoint_written, killed_and_resumed, metrics_rows, write
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded, Simulate, Simulated
 from workers.contract.policies import FeedbackPolicy, OpenLoopPolicy
@@ -127,14 +127,9 @@ def _same_after_kill_9_on_two_workers_as_on_one(tmp_path: Path, base: dict) -> N
     result = run_cli("run", str(path), "--workers", "1", "--run-dir", str(reference))
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = tmp_path / "killed"
-    proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
-    for point in (lambda: metrics_rows(run_dir) >= 2, lambda: checkpoint_written(run_dir, 3)):
-        wait_for(point, proc)
-        proc.kill()
-        proc.wait()
-        proc = popen_cli("resume", str(run_dir), "--workers", "2")
-    output, _ = proc.communicate(timeout=240)
-    assert proc.returncode == 0, output
+    kill_points = [lambda: metrics_rows(run_dir) >= 2, lambda: checkpoint_written(run_dir, 3)]
+    returncode, output = killed_and_resumed(path, run_dir, kill_points)
+    assert returncode == 0, output
     assert_same_results(run_dir, reference)
 
 

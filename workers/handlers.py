@@ -79,6 +79,12 @@ def check_fits(task: Task, spec: PolicySpec, params: np.ndarray, obs_mean: np.nd
         )
 
 
+def check_states(task: Task, states: list[np.ndarray]) -> None:
+    """Physics states that travelled in a job must be the task's size."""
+    if any(state.shape != (state_size(task),) for state in states):
+        raise ValueError(f"{task.task_id} needs {state_size(task)}-long physics states")
+
+
 @handles(Evaluate)
 def _evaluate(task: Task, spec: PolicySpec, requests: Sequence[Evaluate]) -> list[Evaluated]:
     return [
@@ -93,8 +99,7 @@ def _collect(task: Task, spec: PolicySpec, requests: Sequence[Collect]) -> list[
     check_fits(task, spec, first.params, first.obs_mean)
     if first.log_std.shape != (info.act_dim,):
         raise ValueError(f"{task.task_id} needs {info.act_dim} log_std entries")
-    if any(r.start.started and r.start.physics.shape != (state_size(task),) for r in requests):
-        raise ValueError(f"{task.task_id} needs {state_size(task)}-long physics states")
+    check_states(task, [r.start.physics for r in requests if r.start.started])
     arrays = unflatten(spec, info.obs_dim, info.act_dim, first.params)
     policy = NumpyPolicy(arrays, first.obs_mean, first.obs_std, obs_clip=first.obs_clip)
     return [run_slot(task, policy, r.log_std, r.start, r.slot, r.frames, r.reset_seed, r.noise_seed) for r in requests]
@@ -115,8 +120,7 @@ def _simulate(task: Task, spec: PolicySpec, requests: Sequence[Simulate]) -> lis
         raise ValueError(f"samcon needs a tracking task, not {task.task_id}")
     if any(r.offsets.shape[1] != info.act_dim for r in requests):
         raise ValueError(f"{task.task_id} needs offsets of {info.act_dim} columns")
-    if any(len(r.start) and r.start.shape != (state_size(task),) for r in requests):
-        raise ValueError(f"{task.task_id} needs {state_size(task)}-long physics states")
+    check_states(task, [r.start for r in requests if len(r.start)])
     return [simulate_window(env, task, r) for r in requests]
 
 

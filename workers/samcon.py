@@ -14,12 +14,13 @@ from workers.motion.imitate import Imitation
 
 def simulate_window(env: Imitation, task: Task, request: Simulate) -> Simulated:
     info = task.info
-    if len(request.start):
-        mujoco.mj_setState(env.model, env.data, request.start, STATE_SPEC)
+    start = request.start
+    if len(start):
+        mujoco.mj_setState(env.model, env.data, start, STATE_SPEC)
     else:
         env.reset(0, FROM_CLIP_START)
-    start = np.empty(state_size(task))
-    mujoco.mj_getState(env.model, env.data, start, STATE_SPEC)
+        start = np.empty(state_size(task))
+        mujoco.mj_getState(env.model, env.data, start, STATE_SPEC)
     actions = np.clip(request.sample(), info.act_low, info.act_high)
     window = len(actions)
     errors = np.zeros((window, 3))
