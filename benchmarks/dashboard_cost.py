@@ -70,7 +70,7 @@ def one_run(folder: Path, with_dashboard: bool) -> tuple[float, list[float]]:
     trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
     endpoint = _free_loopback_endpoint()
     zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
-    procs = local_workers.spawn(2, endpoint, wait_s=30)
+    procs = local_workers.spawn(2, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
     scheduler = Scheduler(zsession)
     while scheduler.workers < 2:
         scheduler.wait(0.1)

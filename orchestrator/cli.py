@@ -19,6 +19,7 @@ from pydantic import ValidationError  # noqa: E402
 from rich.console import Console  # noqa: E402
 
 from orchestrator.errors import UserError  # noqa: E402
+from workers.contract.keys import DEFAULT_NAMESPACE  # noqa: E402
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -44,9 +45,38 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--run-dir", type=Path, default=None, help="default: runs/<name>-<UTC timestamp>")
 
     worker = commands.add_parser("worker", help="serve a running coordinator")
-    worker.add_argument("--connect", required=True, metavar="ENDPOINT", help="the coordinator's endpoint")
+    worker.add_argument(
+        "--connect",
+        required=True,
+        action="append",
+        metavar="ENDPOINT",
+        help="the coordinator's endpoint, or a router's (repeat for several)",
+    )
     worker.add_argument(
         "--procs", type=_positive, default=os.cpu_count() or 1, help="worker processes (default: CPU count)"
+    )
+    _zenoh_flags(worker)
+
+    router = commands.add_parser("router", help="run a Zenoh router that coordinators and workers connect to")
+    router.add_argument("--listen", required=True, action="append", metavar="ENDPOINT", help="e.g. tls/0.0.0.0:7447")
+    router.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help="another router to mesh with (repeatable)"
+    )
+    router.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a Zenoh config (JSON5), e.g. router.json5")
+
+    certs = commands.add_parser("certs", help="certificates and Zenoh configs for runs across hosts")
+    certs_init = certs.add_subparsers(dest="certs_command", required=True).add_parser(
+        "init", help="a CA, certificates and mutual-TLS, access-controlled Zenoh configs in a new folder"
+    )
+    certs_init.add_argument("dir", type=Path)
+    certs_init.add_argument(
+        "--hosts",
+        required=True,
+        metavar="NAME[,NAME...]",
+        help="host names and addresses that listen (coordinator, routers)",
+    )
+    certs_init.add_argument(
+        "--namespace", default=None, metavar="NAME", help="the namespace the access rules admit (default: choreograph)"
     )
 
     resume = commands.add_parser("resume", help="continue a run directory from its checkpoints")
@@ -90,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         command = {
+            "certs": _certs_init,
+            "router": _router,
             "clip": _clip_show,
             "run": _run,
             "resume": _resume,
@@ -117,12 +149,26 @@ def _serving_flags(command: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run every job in this process: no Zenoh, no workers (the same numbers; breakpoints work)",
     )
-    command.add_argument(
+    where = command.add_mutually_exclusive_group()
+    where.add_argument(
         "--listen",
         default=None,
         metavar="ENDPOINT",
-        help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: loopback, free port)",
+        help="Zenoh endpoint to listen on, e.g. tls/0.0.0.0:7447 (default: loopback, free port)",
     )
+    where.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="connect to Zenoh routers instead of listening (repeatable); local workers connect there too",
+    )
+    command.add_argument(
+        "--allow-mixed-versions",
+        action="store_true",
+        help="give jobs to workers whose versions or physics differ (recorded: numbers may then depend on the worker)",
+    )
+    _zenoh_flags(command)
     live = command.add_mutually_exclusive_group()
     live.add_argument("--viewer", action="store_true", help="watch the dashboard live in Rerun's native viewer")
     live.add_argument(
@@ -135,6 +181,21 @@ def _serving_flags(command: argparse.ArgumentParser) -> None:
     )
     live.add_argument(
         "--connect-viewer", metavar="URL", help="stream to a running viewer, e.g. rerun+http://HOST:9876/proxy"
+    )
+
+
+def _zenoh_flags(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        help="a Zenoh config (JSON5: certificates, access control), e.g. from choreograph certs init",
+    )
+    command.add_argument(
+        "--namespace",
+        default=DEFAULT_NAMESPACE,
+        metavar="NAME",
+        help=f"the key prefix that keeps runs sharing routers apart (default: {DEFAULT_NAMESPACE})",
     )
 
 
@@ -159,13 +220,45 @@ def _positive(text: str) -> int:
     return value
 
 
-def _endpoint(text: str, flag: str) -> str:
-    from workers.contract.keys import check_endpoint
+def _endpoints(texts: list[str], flag: str, zenoh_config: Path | None) -> list[str]:
+    """Checked endpoints; tls and quic need certificates, and plain links beyond this host get a warning."""
+    from workers.contract import keys
+
+    for text in texts:
+        try:
+            keys.check_endpoint(text)
+        except ValueError as exc:
+            raise UserError(f"{flag}: {exc}") from None
+        if keys.is_secure(text) and zenoh_config is None:
+            raise UserError(
+                f"{flag} {text}: TLS needs certificates: --zenoh-config FILE (choreograph certs init DIR makes them)"
+            )
+        if flag == "--listen" and not keys.is_secure(text) and not keys.is_loopback(text):
+            _warn(
+                f"{flag} {text}: anyone who reaches this port can join as a worker and send results; "
+                "use tls with certificates from `choreograph certs init`"
+            )
+    return texts
+
+
+def _namespace(text: str) -> str:
+    from workers.contract.keys import check_namespace
 
     try:
-        return check_endpoint(text)
+        return check_namespace(text)
     except ValueError as exc:
-        raise UserError(f"{flag}: {exc}") from None
+        raise UserError(f"--namespace: {exc}") from None
+
+
+def _zenoh_config(path: Path | None) -> Path | None:
+    """The file, once Zenoh has read it (exit 2 with Zenoh's reason otherwise)."""
+    from workers.contract import keys
+
+    try:
+        keys.load_config(path)
+    except keys.ConfigError as exc:
+        raise UserError(f"--zenoh-config {exc}") from None
+    return path
 
 
 def _free_loopback_endpoint() -> str:
@@ -230,11 +323,17 @@ def _warn(text: str) -> None:
 
 def _serving(args: argparse.Namespace) -> _Zenoh | _InProcess:
     if args.in_process:
-        if args.listen is not None or args.workers is not None:
-            raise UserError("--in-process runs every job in this process: it takes no --listen or --workers")
+        if args.listen is not None or args.connect is not None or args.workers is not None:
+            raise UserError("--in-process runs every job in this process: it takes no --listen, --connect or --workers")
         return _InProcess()
-    listen = _endpoint(args.listen, "--listen") if args.listen else _free_loopback_endpoint()
-    return _Zenoh(listen, (os.cpu_count() or 1) if args.workers is None else args.workers)
+    zenoh_config = _zenoh_config(args.zenoh_config)
+    if args.connect is not None:
+        listen, connect = [], _endpoints(args.connect, "--connect", zenoh_config)
+    else:
+        listen = _endpoints([args.listen], "--listen", zenoh_config) if args.listen else [_free_loopback_endpoint()]
+        connect = []
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    return _Zenoh(listen, connect, workers, _namespace(args.namespace), zenoh_config, args.allow_mixed_versions)
 
 
 class _InProcess:
@@ -243,7 +342,7 @@ class _InProcess:
     def open(self) -> None:
         pass
 
-    def start(self, rundir):
+    def start(self, rundir, tasks):
         from orchestrator.executor import InProcess
 
         return InProcess()
@@ -256,34 +355,53 @@ class _InProcess:
 
 
 class _Zenoh:
-    """A Zenoh session listening on `listen`, local worker processes and any that connect."""
+    """A Zenoh session listening on an endpoint (or a client of routers), local worker processes
+    and any worker that joins with the same environment."""
 
-    def __init__(self, listen: str, workers: int):
-        self.where, self.workers = listen, workers
+    def __init__(
+        self,
+        listen: list[str],
+        connect: list[str],
+        workers: int,
+        namespace: str,
+        zenoh_config: Path | None,
+        allow_mixed: bool,
+    ):
+        self.listen, self.connect, self.workers = listen, connect, workers
+        self.namespace, self.zenoh_config, self.allow_mixed = namespace, zenoh_config, allow_mixed
+        self.where = ", ".join(listen or connect) + ("" if namespace == DEFAULT_NAMESPACE else f" ({namespace})")
         self.procs: list = []
         self.log: IO[bytes] | None = None
 
     def open(self) -> None:
-        import zenoh
-
         from workers.contract import keys
 
+        flag = "--listen" if self.listen else "--connect"
         try:
-            self.session = zenoh.open(keys.config("peer", listen=[self.where]))
-        except zenoh.ZError as exc:
-            raise UserError(f"--listen {self.where}: cannot listen there: {exc}") from None
+            conf = keys.config(
+                "peer" if self.listen else "client", listen=self.listen, connect=self.connect, base=self.zenoh_config
+            )
+            self.session = keys.open_session(conf, f"{flag} {', '.join(self.listen or self.connect)}")
+        except keys.ConfigError as exc:
+            raise UserError(str(exc)) from None
 
-    def start(self, rundir):
+    def start(self, rundir, tasks):
         from orchestrator import local_workers
-        from orchestrator.scheduler import Scheduler
+        from orchestrator.scheduler import Admission, Scheduler
+        from workers.contract.environment import Probe
+        from workers.environment import describe
 
-        self.scheduler = Scheduler(self.session)
+        probe = Probe(tasks=tuple(dict.fromkeys(tasks)))
+        admission = Admission(probe, describe(probe.tasks), self.allow_mixed, rundir.record_mixed_worker)
+        self.scheduler = Scheduler(self.session, namespace=self.namespace, admission=admission)
         # Worker output goes to a file: several processes writing to one terminal garble the live table.
         self.log_path = rundir.path / "workers.log"
         self.log = open(self.log_path, "ab")
-        # Local workers reach a wildcard listener through loopback.
-        local = self.where.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
-        self.procs = local_workers.spawn(self.workers, local, wait_s=60, log=self.log)
+        # Local workers reach a wildcard listener through loopback; next to routers they use them too.
+        local = [e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]") for e in self.listen] or self.connect
+        self.procs = local_workers.spawn(
+            self.workers, local, namespace=self.namespace, zenoh_config=self.zenoh_config, wait_s=60, log=self.log
+        )
         return self.scheduler
 
     def gone(self) -> str | None:
@@ -312,7 +430,7 @@ def _drive(what, trials, plan, rundir, serving: _Zenoh | _InProcess, args, stop:
     dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, _live(args))
     for trial in trials:
         dashboard.replay(trial, restored.get(trial.spec.id, []))
-    executor = serving.start(rundir)
+    executor = serving.start(rundir, [trial.spec.task for trial in trials])
 
     def stopping() -> str | None:
         if stop.signal is not None:
@@ -366,17 +484,63 @@ class _Stop:
 def _worker(args: argparse.Namespace) -> int:
     from orchestrator import local_workers
 
-    endpoint = _endpoint(args.connect, "--connect")
-    procs = local_workers.spawn(args.procs, endpoint)
-    console.print(f"choreograph worker: {args.procs} processes serving {endpoint} (Ctrl-C to stop)", highlight=False)
+    zenoh_config = _zenoh_config(args.zenoh_config)
+    connect = _endpoints(args.connect, "--connect", zenoh_config)
+    namespace = _namespace(args.namespace)
+    procs = local_workers.spawn(args.procs, connect, namespace=namespace, zenoh_config=zenoh_config)
+    console.print(
+        f"choreograph worker: {args.procs} processes serving {', '.join(connect)} (Ctrl-C to stop)", highlight=False
+    )
+    return _until_interrupted(lambda: any(proc.poll() is None for proc in procs), lambda: local_workers.stop(procs))
+
+
+def _router(args: argparse.Namespace) -> int:
+    from workers.contract import keys
+
+    zenoh_config = _zenoh_config(args.zenoh_config)
+    listen = _endpoints(args.listen, "--listen", zenoh_config)
+    connect = _endpoints(args.connect, "--connect", zenoh_config)
+    try:
+        conf = keys.config("router", listen=listen, connect=connect, base=zenoh_config)
+        session = keys.open_session(conf, f"--listen {', '.join(listen)}")
+    except keys.ConfigError as exc:
+        raise UserError(str(exc)) from None
+    console.print(
+        f"choreograph router {session.zid()}: listening on {', '.join(listen)}"
+        + (f", meshed with {', '.join(connect)}" if connect else "")
+        + " (Ctrl-C to stop)",
+        highlight=False,
+    )
+    return _until_interrupted(lambda: True, session.close)
+
+
+def _until_interrupted(running, stop) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        while any(proc.poll() is None for proc in procs):
+        while running():
             time.sleep(0.5)
     except KeyboardInterrupt:
         pass
     finally:
-        local_workers.stop(procs)
+        stop()
+    return 0
+
+
+def _certs_init(args: argparse.Namespace) -> int:
+    from orchestrator import certs
+
+    hosts = [h.strip() for h in args.hosts.split(",") if h.strip()]
+    namespace = _namespace(args.namespace or DEFAULT_NAMESPACE)
+    written = certs.init(args.dir, hosts, namespace)
+    console.print(f"choreograph certs: wrote {', '.join(p.name for p in written)} to {args.dir}", highlight=False)
+    endpoint, configs = f"tls/{hosts[0]}:7447", {role: args.dir / f"{role}.json5" for role in certs.COMMON_NAMES}
+    console.print(
+        f"coordinator: choreograph run SWEEP --listen {endpoint} --zenoh-config {configs['coordinator']}\n"
+        f"workers:     choreograph worker --connect {endpoint} --zenoh-config {configs['worker']}\n"
+        f"router:      choreograph router --listen tls/0.0.0.0:7447 --zenoh-config {configs['router']}\n"
+        "Copy worker.json5 (it holds the workers' key) to the worker hosts, router.json5 to the routers'.",
+        highlight=False,
+    )
     return 0
 
 
@@ -386,7 +550,7 @@ def _interrupt(signum, frame):
 
 def _status(args: argparse.Namespace) -> int:
     from orchestrator.progress import summary_table
-    from orchestrator.rundir import latest_checkpoint, lock_holder, read_summary
+    from orchestrator.rundir import MIXED, latest_checkpoint, lock_holder, mixed_workers, read_summary
 
     rows = read_summary(args.run_dir)
     holder = lock_holder(args.run_dir)
@@ -399,6 +563,12 @@ def _status(args: argparse.Namespace) -> int:
             row["status"] += f" (resumable from {start})"
     console.print(summary_table(rows))
     console.print(f"coordinator: {holder}" if holder else "no coordinator runs on this directory", highlight=False)
+    mixed = mixed_workers(args.run_dir)
+    if mixed:
+        _warn(
+            f"{mixed} workers with other versions or physics got jobs (--allow-mixed-versions): the numbers may "
+            f"depend on which worker ran what; see {args.run_dir / MIXED}"
+        )
     return 0
 
 

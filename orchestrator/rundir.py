@@ -6,6 +6,7 @@ RUN_DIR/trials/<id>/config.yaml    the trial's resolved config
 RUN_DIR/trials/<id>/metrics.jsonl  one JSON object per iteration
 RUN_DIR/trials/<id>/best_policy.npz  best policy so far: plain numpy arrays, no pickle
 RUN_DIR/trials/<id>/checkpoints/<iteration>.ckpt  the trial's whole state (orchestrator.checkpoints)
+RUN_DIR/mixed_versions.jsonl       workers let in with other versions (--allow-mixed-versions)
 RUN_DIR/.lock                      held (flock) by the coordinator that owns the directory
 
 Every file a reader may see half-written is written whole to a temporary name, fsynced and
@@ -32,6 +33,7 @@ from orchestrator.errors import UserError
 
 SUMMARY = "summary.json"
 SWEEP = "sweep.yaml"
+MIXED = "mixed_versions.jsonl"
 LOCK = ".lock"
 
 
@@ -195,6 +197,12 @@ class RunDir:
             torch.save(torch_state, tmp)
             os.replace(tmp, folder / f"{name}_policy.pt")
 
+    def record_mixed_worker(self, worker: str, differences: list[str]) -> None:
+        """A worker that computes with other versions got jobs: the run's numbers may depend on it."""
+        row = {"worker": worker, "differences": differences, "wall_time": datetime.now(UTC).isoformat()}
+        with open(self.path / MIXED, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
     def write_summary(self, trials: list[dict[str, Any]]) -> None:
         write_atomic(self.path / SUMMARY, json.dumps({"trials": trials}, indent=2).encode())
 
@@ -227,6 +235,12 @@ def latest_checkpoint(folder: Path, warn: Callable[[str], None]) -> tuple[dict, 
             continue
         return meta, state
     return None
+
+
+def mixed_workers(path: Path) -> int:
+    """How many workers of other versions a run let in."""
+    mixed = path / MIXED
+    return len(mixed.read_text().splitlines()) if mixed.is_file() else 0
 
 
 def read_summary(path: Path) -> list[dict[str, Any]]:

@@ -11,6 +11,12 @@ or whose reply does not decode or does not answer the job goes back to the queue
 prefers workers it has not failed on.
 The first valid reply per job wins, so a late duplicate from a worker thought dead is harmless:
 jobs are seed-deterministic. A job that keeps failing this way `max_attempts` times fails.
+A reply counts only if it comes from the worker the job was sent to: worker ids end in their
+session's Zenoh id, and every reply carries its sender's.
+
+With an `Admission`, a worker that joins gets no job until it has said its Environment (versions
+and physics fingerprints) and it equals the coordinator's; one that differs is told apart once,
+and let in only when the admission allows mixed versions (which it records).
 
 Zenoh calls back on its own threads; the callbacks only put events on a queue, and all state
 changes happen in `wait()` on the caller's thread.
@@ -23,15 +29,28 @@ import itertools
 import queue
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import zenoh
 
 from orchestrator.executor import Check, Completion, read_reply
-from workers.contract import keys, wire
+from workers.contract import environment, keys, wire
+from workers.contract.environment import Environment, Probe
 
 DROP_PAUSE_S = 1.0
+PROBE_TIMEOUT_S = 300.0  # a worker builds each task once to fingerprint it
+
+
+@dataclass
+class Admission:
+    """Who gets jobs: workers whose Environment for `probe`'s tasks equals `expected`; with
+    `allow_mixed`, any worker, each that differs passed to `on_mixed` with its differences."""
+
+    probe: Probe
+    expected: Environment
+    allow_mixed: bool = False
+    on_mixed: Callable[[str, list[str]], None] = lambda worker, differences: None
 
 
 @dataclass
@@ -56,9 +75,21 @@ class _Worker:
 
 class Scheduler:
     def __init__(
-        self, zsession: zenoh.Session, *, per_worker: int = 2, job_timeout_s: float = 600.0, max_attempts: int = 5
+        self,
+        zsession: zenoh.Session,
+        *,
+        namespace: str = keys.DEFAULT_NAMESPACE,
+        admission: Admission | None = None,
+        per_worker: int = 2,
+        job_timeout_s: float = 600.0,
+        max_attempts: int = 5,
     ):
         self._session = zsession
+        self._namespace = namespace
+        self._admission = admission
+        self._probe = environment.encode(admission.probe) if admission is not None else b""
+        self._probing: set[str] = set()
+        self.refused: dict[str, list[str]] = {}  # worker -> what differs; it gets no job
         self._per_worker = per_worker
         self._job_timeout_s = job_timeout_s
         self._max_attempts = max_attempts
@@ -70,7 +101,7 @@ class Scheduler:
         self._completed: list[Completion] = []
         self.jobs_sent = 0
         self._subscriber = zsession.liveliness().declare_subscriber(
-            keys.WORKER_TOKENS, zenoh.handlers.Callback(self._on_token, indirect=False), history=True
+            keys.worker_tokens(namespace), zenoh.handlers.Callback(self._on_token, indirect=False), history=True
         )
 
     # -- public interface ---------------------------------------------------------------------
@@ -139,15 +170,20 @@ class Scheduler:
     def _on_token(self, sample: zenoh.Sample) -> None:
         self._events.put(("token", keys.worker_id_of(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT))
 
-    def _reply_handler(self, job_id: str, attempt: int) -> zenoh.handlers.Callback:
+    def _reply_handler(self, event: str, worker_id: str, *ids: object) -> zenoh.handlers.Callback:
+        """Events `(event, *ids, ok, payload, from_worker)` per reply, then `(event + " final", *ids)`."""
+        zid = keys.zid_of(worker_id)
+
         def on_reply(reply: zenoh.Reply) -> None:
             ok = reply.ok is not None
             sample = reply.ok if ok else reply.err
             assert sample is not None
-            self._events.put(("reply", job_id, attempt, ok, sample.payload.to_bytes()))
+            sender = reply.replier_id
+            from_worker = sender is not None and str(sender.zid) == zid
+            self._events.put((event, *ids, ok, sample.payload.to_bytes(), from_worker))
 
         def on_final() -> None:
-            self._events.put(("final", job_id, attempt))
+            self._events.put((event + " final", *ids))
 
         return zenoh.handlers.Callback(on_reply, on_final, indirect=False)
 
@@ -157,19 +193,35 @@ class Scheduler:
         kind = event[0]
         if kind == "token":
             _, worker_id, alive = event
-            if alive and worker_id not in self._workers:
-                self._workers[worker_id] = _Worker(worker_id, next(self._order))
-                print(f"choreograph: worker {worker_id} joined ({len(self._workers)} connected)", file=sys.stderr)
-            elif not alive and worker_id in self._workers:
-                lost = self._workers.pop(worker_id).jobs
-                print(f"choreograph: worker {worker_id} left; {len(lost)} of its jobs go to others", file=sys.stderr)
-                for job_id in lost:
-                    self._retry(job_id, f"worker {worker_id} left")
+            known = worker_id in self._workers or worker_id in self._probing or worker_id in self.refused
+            if alive and not known:
+                self._arrived(worker_id)
+            elif not alive:
+                self._probing.discard(worker_id)
+                self.refused.pop(worker_id, None)
+                if worker_id in self._workers:
+                    lost = self._workers.pop(worker_id).jobs
+                    print(
+                        f"choreograph: worker {worker_id} left; {len(lost)} of its jobs go to others", file=sys.stderr
+                    )
+                    for job_id in lost:
+                        self._retry(job_id, f"worker {worker_id} left")
+        elif kind == "environment":
+            _, worker_id, ok, payload, from_worker = event
+            if worker_id in self._probing and from_worker:
+                self._probed(worker_id, ok, payload)
+        elif kind == "environment final":
+            _, worker_id = event
+            if worker_id in self._probing:
+                self._refuse(worker_id, ["it did not say its environment (a choreograph without environment checks?)"])
         elif kind == "reply":
-            _, job_id, attempt, ok, payload = event
+            _, job_id, attempt, ok, payload, from_worker = event
             job = self._jobs.get(job_id)
             if job is None:
                 return  # completed, failed or cancelled already: a duplicate
+            if not from_worker:
+                print(f"choreograph: ignored a reply to {job_id} from another sender than its worker", file=sys.stderr)
+                return
             try:
                 done = read_reply(job_id, payload, ok, job.kind, job.check)
             except wire.ProtocolError:  # Zenoh's own error (e.g. a timeout): the job did not run
@@ -181,11 +233,60 @@ class Scheduler:
             elif attempt == job.attempt:
                 print(f"choreograph: rejected the reply to {job_id}: {done}", file=sys.stderr)
                 self._retry(job_id, f"rejected reply: {done}")
-        elif kind == "final":
+        elif kind == "reply final":
             _, job_id, attempt = event
             job = self._jobs.get(job_id)
             if job is not None and job.attempt == attempt and job.worker is not None:
                 self._dropped(job, f"no reply from worker {job.worker}")
+
+    def _arrived(self, worker_id: str) -> None:
+        if self._admission is None:
+            self._admit(worker_id)
+            return
+        self._probing.add(worker_id)
+        self._session.get(
+            keys.environment_key(self._namespace, worker_id),
+            self._reply_handler("environment", worker_id, worker_id),
+            payload=self._probe,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            timeout=PROBE_TIMEOUT_S,
+        )
+
+    def _probed(self, worker_id: str, ok: bool, payload: bytes) -> None:
+        assert self._admission is not None
+        if not ok:
+            self._refuse(worker_id, [f"it could not build a task: {payload.decode(errors='replace')[:300]}"])
+            return
+        try:
+            theirs = environment.decode(payload, Environment)
+        except wire.ProtocolError as exc:
+            self._refuse(worker_id, [f"its environment did not decode: {exc}"])
+            return
+        differences = self._admission.expected.differences(theirs)
+        if not differences:
+            self._probing.discard(worker_id)
+            self._admit(worker_id)
+        elif self._admission.allow_mixed:
+            self._probing.discard(worker_id)
+            print(f"choreograph: worker {worker_id} differs: {'; '.join(differences)}; let in", file=sys.stderr)
+            self._admission.on_mixed(worker_id, differences)
+            self._admit(worker_id)
+        else:
+            self._refuse(worker_id, differences)
+
+    def _refuse(self, worker_id: str, differences: list[str]) -> None:
+        self._probing.discard(worker_id)
+        self.refused[worker_id] = differences
+        print(
+            f"choreograph: worker {worker_id} gets no job: {'; '.join(differences)}"
+            " (--allow-mixed-versions lets such workers in)",
+            file=sys.stderr,
+        )
+
+    def _admit(self, worker_id: str) -> None:
+        self._workers[worker_id] = _Worker(worker_id, next(self._order))
+        print(f"choreograph: worker {worker_id} joined ({len(self._workers)} connected)", file=sys.stderr)
 
     def _dropped(self, job: _Job, reason: str) -> None:
         """A query ended without an answer. Most often its worker just died and the liveliness
@@ -231,8 +332,8 @@ class Scheduler:
             worker.jobs.add(job_id)
             self.jobs_sent += 1
             self._session.get(
-                keys.job_key(worker.id),
-                self._reply_handler(job_id, job.attempt),
+                keys.job_key(self._namespace, worker.id),
+                self._reply_handler("reply", worker.id, job_id, job.attempt),
                 payload=job.payload,
                 consolidation=zenoh.ConsolidationMode.NONE,
                 congestion_control=zenoh.CongestionControl.BLOCK,

@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+import zenoh
+
+from workers.contract import keys
 
 CLI = [sys.executable, "-m", "orchestrator.cli"]
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,3 +67,11 @@ def read_summary(run_dir: Path) -> list[dict]:
         {k: v for k, v in row.items() if k not in CLOCK_FIELDS}
         for row in json.loads((run_dir / "summary.json").read_text())["trials"]
     ]
+
+
+def pose_as_worker(session: zenoh.Session, name: str, on_query) -> tuple:
+    """A peer posing as a worker: its job queryable and liveliness token, under an id that ends in
+    its session's Zenoh id as a worker's does. Returns both, to undeclare."""
+    worker_id = f"{name}-{session.zid()}"
+    queryable = session.declare_queryable(keys.job_key(keys.DEFAULT_NAMESPACE, worker_id), on_query)
+    return queryable, session.liveliness().declare_token(keys.worker_token(keys.DEFAULT_NAMESPACE, worker_id))

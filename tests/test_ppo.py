@@ -12,7 +12,7 @@ from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep import CheckpointSpec
 from orchestrator.trials import Trial, run_trials
-from tests.conftest import read_metrics, read_summary, run_cli
+from tests.conftest import pose_as_worker, read_metrics, read_summary, run_cli
 from tests.test_collect import collect_job
 from workers.contract import keys, wire
 from workers.handlers import JobRunner
@@ -72,8 +72,7 @@ def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
     def answer(query: zenoh.Query) -> None:
         query.reply(query.key_expr, forged)
 
-    queryable = impostor.declare_queryable(keys.job_key("impostor"), answer)
-    token = impostor.liveliness().declare_token(keys.worker_token("impostor"))
+    queryable, token = pose_as_worker(impostor, "impostor", answer)
     path = write(tmp_path, budget={"iterations": 2}, params={"frames_per_batch": 128, "num_envs": 2})
     trial = Trial(sweep.load(path).trials[0], 0)
     rundir = RunDir.create(tmp_path / "run", {})

@@ -23,7 +23,7 @@ from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.trials import Trial, run_trials
-from tests.conftest import FAST_SWEEP, ROOT, popen_cli, read_metrics, read_summary, run_cli
+from tests.conftest import FAST_SWEEP, ROOT, popen_cli, pose_as_worker, read_metrics, read_summary, run_cli
 from workers.contract import keys
 
 # PPO's throughput fields differ between any two runs; everything else must not.
@@ -305,8 +305,9 @@ def test_a_job_that_crashes_every_worker_it_reaches_fails_its_trial(sweep_file, 
         "from workers.contract import keys\n"
         f"s = zenoh.open(keys.config('client', connect=['{endpoint}']))\n"
         "name, parent = f'crasher{os.getpid()}', os.getppid()\n"
-        "q = s.declare_queryable(keys.job_key(name), lambda query: os._exit(3))\n"
-        "t = s.liveliness().declare_token(keys.worker_token(name))\n"
+        "worker = f'{name}-{s.zid()}'\n"
+        "q = s.declare_queryable(keys.job_key('choreograph', worker), lambda query: os._exit(3))\n"
+        "t = s.liveliness().declare_token(keys.worker_token('choreograph', worker))\n"
         "while os.getppid() == parent:\n"
         "    time.sleep(0.1)\n"
     )
@@ -338,9 +339,8 @@ def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_s
     coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
     hanger = zenoh.open(keys.config("client", connect=[endpoint]))
     held = []  # queries kept open, never answered
-    queryable = hanger.declare_queryable(keys.job_key("hanger"), held.append)
-    token = hanger.liveliness().declare_token(keys.worker_token("hanger"))
-    procs = local_workers.spawn(1, endpoint, wait_s=30)
+    queryable, token = pose_as_worker(hanger, "hanger", held.append)
+    procs = local_workers.spawn(1, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
     scheduler = Scheduler(coordinator, job_timeout_s=2.0)
     while scheduler.workers < 2:
         scheduler.wait(0.1)

@@ -133,7 +133,7 @@ def test_a_job_failing_inside_a_worker_fails_its_trial_only(sweep_file, tmp_path
     broken.algorithm = CmaEs(broken.spec.params, 7, broken.info.obs_dim, 0)
     endpoint = _free_loopback_endpoint()
     zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
-    procs = local_workers.spawn(1, endpoint, wait_s=30)
+    procs = local_workers.spawn(1, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
     rundir = RunDir.create(tmp_path / "run", {})
     try:
         run_trials(trials, Scheduler(zsession), rundir, CheckpointSpec())

@@ -13,6 +13,7 @@ import zenoh
 from orchestrator import local_workers
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.scheduler import Scheduler
+from tests.conftest import pose_as_worker
 from tests.test_protocol import assert_same
 from workers.contract import keys, wire
 from workers.contract.kinds import Evaluate
@@ -27,7 +28,7 @@ def cluster(request):
     endpoint = _free_loopback_endpoint()
     zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
     scheduler = Scheduler(zsession, job_timeout_s=60)
-    procs = local_workers.spawn(count, endpoint, wait_s=30)
+    procs = local_workers.spawn(count, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
     deadline = time.monotonic() + 60
     while scheduler.workers < count and time.monotonic() < deadline:
         scheduler.wait(0.1)
@@ -110,8 +111,7 @@ def test_malformed_replies_are_rejected_and_retried_then_the_job_fails():
     def answer(query: zenoh.Query) -> None:
         query.reply(query.key_expr, next(replies))
 
-    queryable = impostor.declare_queryable(keys.job_key("impostor"), answer)
-    token = impostor.liveliness().declare_token(keys.worker_token("impostor"))
+    queryable, token = pose_as_worker(impostor, "impostor", answer)
     try:
         scheduler = Scheduler(coordinator, max_attempts=4)
         scheduler.submit(hopper_job("j"), (0,))

@@ -1,0 +1,52 @@
+"""This process's Environment: the versions that decide a worker's numbers, and its physics.
+
+A task's fingerprint is the SHA-256 of a short rollout that depends on nothing but the task: a
+reset with seed 0, then fixed actions, hashing every observation and reward. Two hosts whose
+MuJoCo, gymnasium or numpy compute one bit apart hash apart.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterable
+from functools import cache
+from importlib.metadata import version
+
+import gymnasium
+import mujoco
+import numpy as np
+
+from workers.contract import wire
+from workers.contract.environment import Environment, Fingerprint
+from workers.contract.tasks import Task, TaskSpec
+
+FINGERPRINT_STEPS = 50
+
+
+@cache
+def fingerprint(spec: TaskSpec) -> Fingerprint:
+    task = Task(spec)
+    env, info = task.env, task.info
+    middle, half = (info.act_high + info.act_low) / 2, (info.act_high - info.act_low) / 2
+    digest = hashlib.sha256()
+    obs, _ = env.reset(seed=0)
+    for t in range(FINGERPRINT_STEPS):
+        action = middle + 0.5 * half * np.sin(0.3 * t + np.arange(info.act_dim))
+        obs, reward, terminated, truncated, _ = env.step(action)
+        digest.update(np.asarray(obs, dtype=np.float64).tobytes())
+        digest.update(np.float64(reward).tobytes())
+        if terminated or truncated:
+            obs, _ = env.reset(seed=t + 1)
+    env.close()
+    return Fingerprint(task=task.task_id, digest=digest.hexdigest())
+
+
+def describe(tasks: Iterable[TaskSpec]) -> Environment:
+    return Environment(
+        choreograph=version("choreograph"),
+        protocol=wire.VERSION,
+        mujoco=mujoco.__version__,
+        gymnasium=gymnasium.__version__,
+        numpy=np.__version__,
+        physics=tuple(fingerprint(spec) for spec in tasks),
+    )
