@@ -2,13 +2,15 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Every install takes its versions from the lock; `make lock` refreshes it, on purpose only.
+LOCK := constraints.txt
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -c $(LOCK) -e '.[dev]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -26,6 +28,18 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/dashboard_cost.py
 	$(BIN)/python benchmarks/wire_cost.py
 	$(BIN)/python benchmarks/imitate_step.py
+
+# The newest versions pyproject.toml allows, installed into a scratch venv and pinned. Review the
+# diff, run `make test`, and commit both.
+lock:
+	rm -rf .lock-venv
+	$(PYTHON) -m venv .lock-venv
+	.lock-venv/bin/pip install --quiet --upgrade pip
+	.lock-venv/bin/pip install --quiet '.[dev,docs]'
+	{ echo "# choreograph's lock (pip constraints) for \`make demo\`, \`make test\` and worker hosts; \`make lock\` rewrites it."; \
+	  echo "# Written by make lock on $$(date -u +%F) ($$(.lock-venv/bin/python -V), $$(uname -s) $$(uname -m))."; \
+	  .lock-venv/bin/pip freeze --exclude-editable | grep -v -i -e '^choreograph' -e ' @ '; } > $(LOCK)
+	rm -rf .lock-venv
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -1,16 +1,20 @@
 """`choreograph certs init DIR --hosts ...`: a CA, certificates and Zenoh configs for runs across hosts.
 
-Three identities, told apart by their certificates' common names:
-- the coordinator and routers (`choreograph-coordinator`, `choreograph-router`) listen: their
+Identities are told apart by their certificates' common names:
+- routers (`router`) and each namespace's coordinator (`coordinator@NAMESPACE`) listen: their
   certificates name the given hosts (and localhost, for local workers) and may serve and connect;
-- workers (`choreograph-worker`) only connect: their certificate cannot serve (client use only).
+- each namespace's workers (`worker@NAMESPACE`) only connect: their certificate cannot serve.
 
 Every config holds its certificates inline (base64), so one file per role is all a host needs.
-Links are mutual TLS against the CA. Access control is on, default deny, within the namespace:
-the coordinator and routers may exchange anything under `NAMESPACE/**`; a worker may only declare
-its job and environment queryables and its liveliness token, and reply to queries on them. It
-cannot query (submit jobs), subscribe (read others' replies) or put, nor act in another namespace.
-The CA's private key lives only in memory while this runs: to add a host, make a new folder.
+Links are mutual TLS against the CA. Access control is on, default deny. A namespace's coordinator
+may exchange anything under `NAMESPACE/**`, routers under every namespace's; a worker may only
+declare its job and environment queryables and its liveliness token in its own namespace, and
+reply to queries on them. It cannot query (submit jobs), subscribe (read others' replies), put, or
+act in another namespace. The CA's private key lives only in memory while this runs: to add a
+host or a namespace, make a new folder.
+
+Layout: DIR/ca.pem, DIR/router.{pem,key,json5}, and each namespace's coordinator and worker files
+in DIR (one namespace) or in DIR/NAMESPACE/ (several).
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from orchestrator.errors import UserError
 
-COMMON_NAMES = {role: f"choreograph-{role}" for role in ("coordinator", "router", "worker")}
+ROLES = ("coordinator", "worker")  # per namespace; routers serve them all
+ROUTER = "router"
 CA_DAYS, LEAF_DAYS = 3650, 825
 _HOST = re.compile(
     r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$"
@@ -102,21 +107,25 @@ def _ca() -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
     return key, cert
 
 
+def common_name(role: str, namespace: str | None = None) -> str:
+    return role if namespace is None else f"{role}@{namespace}"
+
+
 def _leaf(
-    role: str, hosts: list[str], ca_key: ec.EllipticCurvePrivateKey, ca: x509.Certificate
+    name: str, serves: bool, hosts: list[str], ca_key: ec.EllipticCurvePrivateKey, ca: x509.Certificate
 ) -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
     key = _key()
-    builder = _certificate(COMMON_NAMES[role], key, ca, ca_key).add_extension(
+    builder = _certificate(name, key, ca, ca_key).add_extension(
         x509.BasicConstraints(ca=False, path_length=None), critical=True
     )
-    if role == "worker":
-        builder = builder.add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
-    else:
+    if serves:
         names = list(dict.fromkeys([*hosts, "localhost", "127.0.0.1"]))
         builder = builder.add_extension(x509.SubjectAlternativeName([_san(h) for h in names]), critical=False)
         builder = builder.add_extension(
             x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False
         )
+    else:
+        builder = builder.add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
     return key, builder.sign(ca_key, hashes.SHA256())
 
 
@@ -128,39 +137,43 @@ def _pem(item: x509.Certificate | ec.EllipticCurvePrivateKey) -> bytes:
     )
 
 
-def _acl(namespace: str, role: str) -> dict[str, Any]:
-    trusted = [COMMON_NAMES["coordinator"], COMMON_NAMES["router"]]
-    rules: list[dict[str, Any]] = [
-        {
-            "id": "trusted",
-            "messages": ALL_MESSAGES,
-            "flows": ["ingress", "egress"],
-            "permission": "allow",
-            "key_exprs": [f"{namespace}/**"],
-        },
-    ]
-    subjects: list[dict[str, Any]] = [{"id": "trusted", "cert_common_names": trusted}]
-    policies: list[dict[str, Any]] = [{"id": "trusted", "rules": ["trusted"], "subjects": ["trusted"]}]
-    if role != "worker":  # where workers connect: what a worker may do, and nothing else
-        served = [f"{namespace}/worker/*/job", f"{namespace}/worker/*/environment"]
-        rules += [
-            {"id": "worker-declares", "messages": ["declare_queryable", "reply"], "flows": ["ingress"],
-             "permission": "allow", "key_exprs": served},
-            {"id": "worker-token", "messages": ["liveliness_token"], "flows": ["ingress"], "permission": "allow",
-             "key_exprs": [f"{namespace}/worker/*"]},
-            {"id": "worker-queried", "messages": ["query"], "flows": ["egress"], "permission": "allow",
-             "key_exprs": served},
-        ]  # fmt: skip
-        subjects.append({"id": "workers", "cert_common_names": [COMMON_NAMES["worker"]]})
-        policies.append(
-            {"id": "workers", "rules": ["worker-declares", "worker-token", "worker-queried"], "subjects": ["workers"]}
-        )
+def _acl(namespaces: list[str], workers_connect: bool) -> dict[str, Any]:
+    """Per namespace: its coordinator and the routers may do anything in it; where workers connect
+    (`workers_connect`), its workers may serve their own keys in it and do nothing else."""
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = [{"id": ROUTER, "cert_common_names": [ROUTER]}]
+    policies: list[dict[str, Any]] = []
+    for ns in namespaces:
+        served = [f"{ns}/worker/*/job", f"{ns}/worker/*/environment"]
+        rules.append(
+            {"id": f"all {ns}", "messages": ALL_MESSAGES, "flows": ["ingress", "egress"], "permission": "allow",
+             "key_exprs": [f"{ns}/**"]}
+        )  # fmt: skip
+        subjects.append({"id": f"coordinator {ns}", "cert_common_names": [common_name("coordinator", ns)]})
+        policies.append({"id": f"trusted {ns}", "rules": [f"all {ns}"], "subjects": [ROUTER, f"coordinator {ns}"]})
+        if workers_connect:
+            rules += [
+                {"id": f"worker serves {ns}", "messages": ["declare_queryable", "reply"], "flows": ["ingress"],
+                 "permission": "allow", "key_exprs": served},
+                {"id": f"worker token {ns}", "messages": ["liveliness_token"], "flows": ["ingress"],
+                 "permission": "allow", "key_exprs": [f"{ns}/worker/*"]},
+                {"id": f"worker queried {ns}", "messages": ["query"], "flows": ["egress"], "permission": "allow",
+                 "key_exprs": served},
+            ]  # fmt: skip
+            subjects.append({"id": f"workers {ns}", "cert_common_names": [common_name("worker", ns)]})
+            policies.append(
+                {
+                    "id": f"workers {ns}",
+                    "rules": [f"worker serves {ns}", f"worker token {ns}", f"worker queried {ns}"],
+                    "subjects": [f"workers {ns}"],
+                }
+            )
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
 def _config(
-    role: str, namespace: str, ca: x509.Certificate, key: ec.EllipticCurvePrivateKey, cert: x509.Certificate
-) -> dict:
+    serves: bool, acl: dict[str, Any], ca: x509.Certificate, key: ec.EllipticCurvePrivateKey, cert: x509.Certificate
+) -> dict[str, Any]:
     def b64(item: x509.Certificate | ec.EllipticCurvePrivateKey) -> str:
         return base64.b64encode(_pem(item)).decode()
 
@@ -171,9 +184,9 @@ def _config(
         "enable_mtls": True,
         "verify_name_on_connect": True,
     }
-    if role != "worker":
+    if serves:
         tls |= {"listen_certificate_base64": b64(cert), "listen_private_key_base64": b64(key)}
-    return {"transport": {"link": {"tls": tls}}, "access_control": _acl(namespace, role)}
+    return {"transport": {"link": {"tls": tls}}, "access_control": acl}
 
 
 def _write(path: Path, data: bytes, secret: bool) -> Path:
@@ -183,28 +196,52 @@ def _write(path: Path, data: bytes, secret: bool) -> Path:
     return path
 
 
-def init(folder: Path, hosts: list[str], namespace: str) -> list[Path]:
-    """Write the CA certificate, each role's certificate and key, and each role's Zenoh config to
-    the new folder `folder`; return the files written."""
+def folder_of(folder: Path, namespace: str, namespaces: list[str]) -> Path:
+    """Where a namespace's coordinator and worker files are."""
+    return folder if len(namespaces) == 1 else folder / namespace
+
+
+def init(folder: Path, hosts: list[str], namespaces: list[str]) -> list[Path]:
+    """Write the CA certificate, and each identity's certificate, key and Zenoh config, to the new
+    folder `folder`; return the files written."""
     if not hosts:
         raise UserError("--hosts: give at least one host name or address that the coordinator or a router listens on")
     for host in hosts:  # every host checked before anything is written
         _san(host)
+    namespaces = list(dict.fromkeys(namespaces))
     try:
         folder.mkdir(parents=True, mode=0o700)
     except FileExistsError:
         raise UserError(f"{folder}: already exists; certs init never overwrites (choose a new folder)") from None
     ca_key, ca = _ca()
     written = [_write(folder / "ca.pem", _pem(ca), secret=False)]
-    for role in COMMON_NAMES:
-        key, cert = _leaf(role, hosts, ca_key, ca)
-        header = (
-            f"// choreograph certs init: the {role}'s Zenoh config (namespace {namespace}); it holds a private key\n"
+
+    def identity(home: Path, role: str, name: str, serves: bool, acl: dict[str, Any], what: str) -> None:
+        key, cert = _leaf(name, serves, hosts, ca_key, ca)
+        header = f"// choreograph certs init: {what}'s Zenoh config (identity {name}); it holds a private key\n"
+        config = header + json.dumps(_config(serves, acl, ca, key, cert), indent=2) + "\n"
+        written.extend(
+            [
+                _write(home / f"{role}.pem", _pem(cert), secret=False),
+                _write(home / f"{role}.key", _pem(key), secret=True),
+                _write(home / f"{role}.json5", config.encode(), secret=True),
+            ]
         )
-        config = header + json.dumps(_config(role, namespace, ca, key, cert), indent=2) + "\n"
-        written += [
-            _write(folder / f"{role}.pem", _pem(cert), secret=False),
-            _write(folder / f"{role}.key", _pem(key), secret=True),
-            _write(folder / f"{role}.json5", config.encode(), secret=True),
-        ]
+
+    identity(folder, ROUTER, ROUTER, True, _acl(namespaces, workers_connect=True), "a router")
+    for ns in namespaces:
+        home = folder_of(folder, ns, namespaces)
+        home.mkdir(mode=0o700, exist_ok=True)
+        coordinator = common_name("coordinator", ns)
+        identity(
+            home, "coordinator", coordinator, True, _acl([ns], workers_connect=True), f"namespace {ns}'s coordinator"
+        )
+        identity(
+            home,
+            "worker",
+            common_name("worker", ns),
+            False,
+            _acl([ns], workers_connect=False),
+            f"namespace {ns}'s workers",
+        )
     return written

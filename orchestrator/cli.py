@@ -76,7 +76,11 @@ def main(argv: list[str] | None = None) -> int:
         help="host names and addresses that listen (coordinator, routers)",
     )
     certs_init.add_argument(
-        "--namespace", default=None, metavar="NAME", help="the namespace the access rules admit (default: choreograph)"
+        "--namespace",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help=f"a namespace with its own coordinator and worker identities (repeatable; default: {DEFAULT_NAMESPACE})",
     )
 
     resume = commands.add_parser("resume", help="continue a run directory from its checkpoints")
@@ -530,17 +534,22 @@ def _certs_init(args: argparse.Namespace) -> int:
     from orchestrator import certs
 
     hosts = [h.strip() for h in args.hosts.split(",") if h.strip()]
-    namespace = _namespace(args.namespace or DEFAULT_NAMESPACE)
-    written = certs.init(args.dir, hosts, namespace)
-    console.print(f"choreograph certs: wrote {', '.join(p.name for p in written)} to {args.dir}", highlight=False)
-    endpoint, configs = f"tls/{hosts[0]}:7447", {role: args.dir / f"{role}.json5" for role in certs.COMMON_NAMES}
+    namespaces = [_namespace(ns) for ns in args.namespace or [DEFAULT_NAMESPACE]]
+    written = certs.init(args.dir, hosts, namespaces)
+    console.print(f"choreograph certs: wrote {len(written)} files to {args.dir}", highlight=False)
+    endpoint = f"tls/{hosts[0]}:7447"
     console.print(
-        f"coordinator: choreograph run SWEEP --listen {endpoint} --zenoh-config {configs['coordinator']}\n"
-        f"workers:     choreograph worker --connect {endpoint} --zenoh-config {configs['worker']}\n"
-        f"router:      choreograph router --listen tls/0.0.0.0:7447 --zenoh-config {configs['router']}\n"
-        "Copy worker.json5 (it holds the workers' key) to the worker hosts, router.json5 to the routers'.",
-        highlight=False,
+        f"router:      choreograph router --listen tls/0.0.0.0:7447 --zenoh-config {args.dir / 'router.json5'}"
     )
+    for ns in namespaces:
+        home = certs.folder_of(args.dir, ns, namespaces)
+        flag = "" if ns == DEFAULT_NAMESPACE else f" --namespace {ns}"
+        console.print(
+            f"coordinator: choreograph run SWEEP --listen {endpoint} --zenoh-config {home}/coordinator.json5{flag}\n"
+            f"workers:     choreograph worker --connect {endpoint} --zenoh-config {home}/worker.json5{flag}",
+            highlight=False,
+        )
+    console.print("Copy worker.json5 (it holds the workers' key) to the worker hosts, router.json5 to the routers'.")
     return 0
 
 

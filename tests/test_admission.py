@@ -1,0 +1,112 @@
+"""Which workers get jobs: those of the run's namespace whose versions and physics equal the
+coordinator's; others only with --allow-mixed-versions, which the run records."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import mujoco
+
+from orchestrator import local_workers
+from orchestrator.cli import _free_loopback_endpoint
+from tests.conftest import ROOT, popen_cli, run_cli
+
+# A real worker process that lies about itself (its MuJoCo version, or its physics) and counts the
+# jobs it is given.
+FAKER = """
+import sys
+from workers.threads import pin_single_thread
+pin_single_thread()
+import mujoco
+import workers.environment as environment
+import workers.worker as worker
+
+lie, jobs_file, endpoint = sys.argv[1:4]
+if lie == "mujoco":
+    mujoco.__version__ = "3.1.0"
+else:
+    true_fingerprint = environment.fingerprint
+    environment.fingerprint = lambda spec: true_fingerprint(spec).model_copy(update={"digest": "0" * 64})
+handle = worker.JobRunner.handle
+
+def counted(self, payload):
+    with open(jobs_file, "a") as f:
+        f.write("job\\n")
+    return handle(self, payload)
+
+worker.JobRunner.handle = counted
+worker.serve([endpoint], namespace="lab", wait_s=30)
+"""
+
+
+def _faker(lie: str, jobs_file, endpoint: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-c", FAKER, lie, str(jobs_file), endpoint], env=env)
+
+
+def _run(path, run_dir, endpoint: str, *flags: str) -> subprocess.Popen:
+    return popen_cli(
+        "run",
+        str(path),
+        "--workers",
+        "0",
+        "--listen",
+        endpoint,
+        "--namespace",
+        "lab",
+        "--run-dir",
+        str(run_dir),
+        *flags,
+    )
+
+
+def _read_until(proc: subprocess.Popen, needle: str, times: int) -> str:
+    seen = []
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        seen.append(line)
+        if "".join(seen).count(needle) >= times:
+            break
+    return "".join(seen)
+
+
+def test_workers_of_other_versions_physics_or_namespace_get_no_job(sweep_file, tmp_path):
+    path = sweep_file(seeds=[0])
+    endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
+    coordinator = _run(path, run_dir, endpoint)
+    fakers = [_faker(lie, tmp_path / f"{lie}.jobs", endpoint) for lie in ("mujoco", "physics")]
+    elsewhere = local_workers.spawn(1, [endpoint], namespace="choreograph", wait_s=30)  # another run's namespace
+    honest = []
+    try:
+        seen = _read_until(coordinator, "gets no job", 2)
+        honest = local_workers.spawn(1, [endpoint], namespace="lab", wait_s=30)
+        output = seen + coordinator.communicate(timeout=120)[0]
+    finally:
+        local_workers.stop(fakers + elsewhere + honest)
+    assert coordinator.returncode == 0, output
+    assert f"mujoco 3.1.0 (here {mujoco.__version__})" in output, output
+    assert "the physics of InvertedPendulum-v5" in output, output
+    assert output.count("gets no job") == 2 and output.count("joined (") == 1, output
+    assert not (tmp_path / "mujoco.jobs").exists() and not (tmp_path / "physics.jobs").exists()
+    assert not (run_dir / "mixed_versions.jsonl").exists()
+
+
+def test_allow_mixed_versions_lets_them_in_and_the_run_records_it(sweep_file, tmp_path):
+    path = sweep_file(seeds=[0])
+    endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
+    coordinator = _run(path, run_dir, endpoint, "--allow-mixed-versions")
+    faker = _faker("mujoco", tmp_path / "mujoco.jobs", endpoint)
+    try:
+        output = coordinator.communicate(timeout=120)[0]
+    finally:
+        local_workers.stop([faker])
+    assert coordinator.returncode == 0, output
+    assert "differs: mujoco 3.1.0" in output and "let in" in output, output
+    assert (tmp_path / "mujoco.jobs").read_text().count("job") > 0
+    [row] = [json.loads(line) for line in (run_dir / "mixed_versions.jsonl").read_text().splitlines()]
+    assert row["differences"] == [f"mujoco 3.1.0 (here {mujoco.__version__})"]
+    status = run_cli("status", str(run_dir))
+    assert "may depend on which worker ran what" in " ".join(status.stdout.split()), status.stdout
