@@ -91,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="extend the budget, e.g. -o budget.episodes=2000 (only budget.*, checkpoint.*, dashboard.* may change)",
+        help="extend the budget, e.g. -o budget.episodes=2000 (only budget.*, checkpoint.*, dashboard.*, verify.* "
+        "may change)",
     )
     resume.add_argument("--add-seeds", metavar="SEEDS", help="add trials for these seeds, e.g. 5,6")
     _serving_flags(resume)
@@ -346,7 +347,7 @@ class _InProcess:
     def open(self) -> None:
         pass
 
-    def start(self, rundir, tasks):
+    def start(self, rundir, tasks, verify: float):
         from orchestrator.executor import InProcess
 
         return InProcess()
@@ -389,18 +390,24 @@ class _Zenoh:
         except keys.ConfigError as exc:
             raise UserError(str(exc)) from None
 
-    def start(self, rundir, tasks):
+    def start(self, rundir, tasks, verify: float):
         from orchestrator import local_workers
         from orchestrator.scheduler import Admission, Scheduler
         from workers.contract.environment import Probe
         from workers.environment import describe
 
         probe = Probe(tasks=tuple(dict.fromkeys(tasks)))
-        admission = Admission(probe, describe(probe.tasks), self.allow_mixed, rundir.record_mixed_worker)
-        self.scheduler = Scheduler(self.session, namespace=self.namespace, admission=admission)
         # Worker output goes to a file: several processes writing to one terminal garble the live table.
         self.log_path = rundir.path / "workers.log"
-        self.log = open(self.log_path, "ab")
+        self.log = log = open(self.log_path, "ab")
+
+        def record(worker: str, event: str, details: list[str]) -> None:
+            rundir.record_worker(worker, event, details)
+            log.write(f"choreograph: worker {worker}: {event}: {'; '.join(details)}\n".encode())
+            log.flush()
+
+        admission = Admission(probe, describe(probe.tasks), self.allow_mixed, verify, record)
+        self.scheduler = Scheduler(self.session, namespace=self.namespace, admission=admission)
         # Local workers reach a wildcard listener through loopback; next to routers they use them too.
         local = [e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]") for e in self.listen] or self.connect
         self.procs = local_workers.spawn(
@@ -434,7 +441,7 @@ def _drive(what, trials, plan, rundir, serving: _Zenoh | _InProcess, args, stop:
     dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, _live(args))
     for trial in trials:
         dashboard.replay(trial, restored.get(trial.spec.id, []))
-    executor = serving.start(rundir, [trial.spec.task for trial in trials])
+    executor = serving.start(rundir, [trial.spec.task for trial in trials], plan.verify.fraction)
 
     def stopping() -> str | None:
         if stop.signal is not None:
@@ -559,7 +566,7 @@ def _interrupt(signum, frame):
 
 def _status(args: argparse.Namespace) -> int:
     from orchestrator.progress import summary_table
-    from orchestrator.rundir import MIXED, latest_checkpoint, lock_holder, mixed_workers, read_summary
+    from orchestrator.rundir import WORKER_EVENTS, latest_checkpoint, lock_holder, read_summary, worker_events
 
     rows = read_summary(args.run_dir)
     holder = lock_holder(args.run_dir)
@@ -572,12 +579,16 @@ def _status(args: argparse.Namespace) -> int:
             row["status"] += f" (resumable from {start})"
     console.print(summary_table(rows))
     console.print(f"coordinator: {holder}" if holder else "no coordinator runs on this directory", highlight=False)
-    mixed = mixed_workers(args.run_dir)
+    events = worker_events(args.run_dir)
+    mixed = [e for e in events if e["event"] == "mixed versions"]
     if mixed:
         _warn(
-            f"{mixed} workers with other versions or physics got jobs (--allow-mixed-versions): the numbers may "
-            f"depend on which worker ran what; see {args.run_dir / MIXED}"
+            f"{len(mixed)} workers with other versions or physics got jobs (--allow-mixed-versions): the numbers "
+            f"may depend on which worker ran what; see {args.run_dir / WORKER_EVENTS}"
         )
+    for event in events:
+        if event["event"] == "quarantined":
+            _warn(f"worker {event['worker']} was quarantined: {'; '.join(map(str, event['details']))}")
     return 0
 
 

@@ -18,7 +18,7 @@ from orchestrator.errors import UserError
 from orchestrator.rundir import SWEEP, RunDir
 from orchestrator.trials import Trial, budget_used, restore_trial, settle_trial, trial_shape
 
-CHANGEABLE = ("budget", "checkpoint", "dashboard")
+CHANGEABLE = ("budget", "checkpoint", "dashboard", "verify")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -35,8 +35,8 @@ def load(rundir: RunDir, overrides: list[str], add_seeds: list[int]) -> tuple[sw
         key, _ = sweep.parse_override(item)
         if key.split(".")[0] not in CHANGEABLE:
             raise UserError(
-                f"-o {item}: a resumed run can change only budget.*, checkpoint.* and dashboard.*; {key} is fixed by "
-                "what already ran (start a new run to change it)"
+                f"-o {item}: a resumed run can change only budget.*, checkpoint.*, dashboard.* and verify.*; "
+                f"{key} is fixed by what already ran (start a new run to change it)"
             )
     path = rundir.path / SWEEP
     ran = sweep.load(path)

@@ -6,7 +6,8 @@ RUN_DIR/trials/<id>/config.yaml    the trial's resolved config
 RUN_DIR/trials/<id>/metrics.jsonl  one JSON object per iteration
 RUN_DIR/trials/<id>/best_policy.npz  best policy so far: plain numpy arrays, no pickle
 RUN_DIR/trials/<id>/checkpoints/<iteration>.ckpt  the trial's whole state (orchestrator.checkpoints)
-RUN_DIR/mixed_versions.jsonl       workers let in with other versions (--allow-mixed-versions)
+RUN_DIR/workers.jsonl              workers let in with other versions (--allow-mixed-versions), and
+                                   workers quarantined by spot checks: {worker, event, details, wall_time}
 RUN_DIR/.lock                      held (flock) by the coordinator that owns the directory
 
 Every file a reader may see half-written is written whole to a temporary name, fsynced and
@@ -33,7 +34,7 @@ from orchestrator.errors import UserError
 
 SUMMARY = "summary.json"
 SWEEP = "sweep.yaml"
-MIXED = "mixed_versions.jsonl"
+WORKER_EVENTS = "workers.jsonl"
 LOCK = ".lock"
 
 
@@ -197,10 +198,9 @@ class RunDir:
             torch.save(torch_state, tmp)
             os.replace(tmp, folder / f"{name}_policy.pt")
 
-    def record_mixed_worker(self, worker: str, differences: list[str]) -> None:
-        """A worker that computes with other versions got jobs: the run's numbers may depend on it."""
-        row = {"worker": worker, "differences": differences, "wall_time": datetime.now(UTC).isoformat()}
-        with open(self.path / MIXED, "a") as f:
+    def record_worker(self, worker: str, event: str, details: list[str]) -> None:
+        row = {"worker": worker, "event": event, "details": details, "wall_time": datetime.now(UTC).isoformat()}
+        with open(self.path / WORKER_EVENTS, "a") as f:
             f.write(json.dumps(row) + "\n")
 
     def write_summary(self, trials: list[dict[str, Any]]) -> None:
@@ -237,10 +237,18 @@ def latest_checkpoint(folder: Path, warn: Callable[[str], None]) -> tuple[dict, 
     return None
 
 
-def mixed_workers(path: Path) -> int:
-    """How many workers of other versions a run let in."""
-    mixed = path / MIXED
-    return len(mixed.read_text().splitlines()) if mixed.is_file() else 0
+def worker_events(path: Path) -> list[dict[str, Any]]:
+    """What `record_worker` wrote (lines that do not parse are left out: a reader's summary)."""
+    events = path / WORKER_EVENTS
+    rows = []
+    for line in events.read_text().splitlines() if events.is_file() else []:
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(row, dict) and {"worker", "event", "details"} <= set(row):
+            rows.append(row)
+    return rows
 
 
 def read_summary(path: Path) -> list[dict[str, Any]]:

@@ -18,12 +18,20 @@ With an `Admission`, a worker that joins gets no job until it has said its Envir
 and physics fingerprints) and it equals the coordinator's; one that differs is told apart once,
 and let in only when the admission allows mixed versions (which it records).
 
+Spot checks (`verify`, a share of jobs chosen by a hash of their ids, so the same jobs whatever the
+timing): a chosen job's first reply is held while the job runs again on another worker (on this
+coordinator when no other worker is connected). Equal results (bit for bit) complete it. Unequal
+ones are settled by the coordinator running the job itself: a worker whose results differ from
+the coordinator's is quarantined (no more jobs, its jobs go elsewhere, recorded), and the job
+completes with the coordinator's results.
+
 Zenoh calls back on its own threads; the callbacks only put events on a queue, and all state
 changes happen in `wait()` on the caller's thread.
 """
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import itertools
 import queue
@@ -37,6 +45,7 @@ import zenoh
 from orchestrator.executor import Check, Completion, read_reply
 from workers.contract import environment, keys, wire
 from workers.contract.environment import Environment, Probe
+from workers.handlers import JobRunner
 
 DROP_PAUSE_S = 1.0
 PROBE_TIMEOUT_S = 300.0  # a worker builds each task once to fingerprint it
@@ -44,13 +53,25 @@ PROBE_TIMEOUT_S = 300.0  # a worker builds each task once to fingerprint it
 
 @dataclass
 class Admission:
-    """Who gets jobs: workers whose Environment for `probe`'s tasks equals `expected`; with
-    `allow_mixed`, any worker, each that differs passed to `on_mixed` with its differences."""
+    """Who gets jobs: workers whose Environment for `probe`'s tasks equals `expected` (with
+    `allow_mixed`, any worker), and that no spot check has caught out. `record(worker, event,
+    details)` is told of each worker let in with differences ("mixed versions") and each one
+    quarantined ("quarantined")."""
 
     probe: Probe
     expected: Environment
     allow_mixed: bool = False
-    on_mixed: Callable[[str, list[str]], None] = lambda worker, differences: None
+    verify: float = 0.0  # the share of jobs spot-checked
+    record: Callable[[str, str, list[str]], None] = lambda worker, event, details: None
+
+
+def spot_checked(job_id: str, fraction: float) -> bool:
+    return fraction > 0 and int.from_bytes(hashlib.sha256(job_id.encode()).digest()[:8], "big") < fraction * 2**64
+
+
+def _results(reply: wire.Reply) -> bytes:
+    """What two runs of a job must agree on: everything but who ran it and how long it took."""
+    return wire.encode(reply.model_copy(update={"worker": "", "seconds": 0.0}))
 
 
 @dataclass
@@ -63,6 +84,8 @@ class _Job:
     attempt: int = 0
     worker: str | None = None
     failed_on: set[str] = field(default_factory=set)  # workers it was lost, dropped or timed out on
+    checked: bool = False  # spot-checked: its first result is held until another worker's agrees
+    first: tuple[str, Completion] | None = None  # the worker that gave the held result, and it
 
 
 @dataclass
@@ -90,6 +113,8 @@ class Scheduler:
         self._probe = environment.encode(admission.probe) if admission is not None else b""
         self._probing: set[str] = set()
         self.refused: dict[str, list[str]] = {}  # worker -> what differs; it gets no job
+        self.quarantined: dict[str, str] = {}  # worker -> the spot check it failed
+        self._here = JobRunner("coordinator")  # settles spot checks (its tasks are built when first needed)
         self._per_worker = per_worker
         self._job_timeout_s = job_timeout_s
         self._max_attempts = max_attempts
@@ -121,7 +146,8 @@ class Scheduler:
         returns why a decoded reply does not answer the job, if it does not."""
         if job_id in self._jobs:
             raise ValueError(f"job {job_id} is already scheduled")
-        self._jobs[job_id] = _Job(job_id, payload, kind, priority, check)
+        checked = self._admission is not None and kind is not None and spot_checked(job_id, self._admission.verify)
+        self._jobs[job_id] = _Job(job_id, payload, kind, priority, check, checked=checked)
         self._enqueue(job_id)
 
     def cancel(self, job_ids: Iterable[str]) -> None:
@@ -171,7 +197,8 @@ class Scheduler:
         self._events.put(("token", keys.worker_id_of(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT))
 
     def _reply_handler(self, event: str, worker_id: str, *ids: object) -> zenoh.handlers.Callback:
-        """Events `(event, *ids, ok, payload, from_worker)` per reply, then `(event + " final", *ids)`."""
+        """Events `(event, worker_id, *ids, ok, payload, from_worker)` per reply, then
+        `(event + " final", worker_id, *ids)`."""
         zid = keys.zid_of(worker_id)
 
         def on_reply(reply: zenoh.Reply) -> None:
@@ -180,10 +207,10 @@ class Scheduler:
             assert sample is not None
             sender = reply.replier_id
             from_worker = sender is not None and str(sender.zid) == zid
-            self._events.put((event, *ids, ok, sample.payload.to_bytes(), from_worker))
+            self._events.put((event, worker_id, *ids, ok, sample.payload.to_bytes(), from_worker))
 
         def on_final() -> None:
-            self._events.put((event + " final", *ids))
+            self._events.put((event + " final", worker_id, *ids))
 
         return zenoh.handlers.Callback(on_reply, on_final, indirect=False)
 
@@ -193,7 +220,7 @@ class Scheduler:
         kind = event[0]
         if kind == "token":
             _, worker_id, alive = event
-            known = worker_id in self._workers or worker_id in self._probing or worker_id in self.refused
+            known = any(worker_id in group for group in (self._workers, self._probing, self.refused, self.quarantined))
             if alive and not known:
                 self._arrived(worker_id)
             elif not alive:
@@ -215,10 +242,10 @@ class Scheduler:
             if worker_id in self._probing:
                 self._refuse(worker_id, ["it did not say its environment (a choreograph without environment checks?)"])
         elif kind == "reply":
-            _, job_id, attempt, ok, payload, from_worker = event
+            _, worker_id, job_id, attempt, ok, payload, from_worker = event
             job = self._jobs.get(job_id)
-            if job is None:
-                return  # completed, failed or cancelled already: a duplicate
+            if job is None or worker_id in self.quarantined:
+                return  # completed, failed or cancelled already (a duplicate), or from a worker caught out
             if not from_worker:
                 print(f"choreograph: ignored a reply to {job_id} from another sender than its worker", file=sys.stderr)
                 return
@@ -229,12 +256,12 @@ class Scheduler:
                     self._dropped(job, payload.decode(errors="replace")[:200])
                 return
             if isinstance(done, Completion):
-                self._finish(job, done)
+                self._completed_by(job, worker_id, done)
             elif attempt == job.attempt:
                 print(f"choreograph: rejected the reply to {job_id}: {done}", file=sys.stderr)
                 self._retry(job_id, f"rejected reply: {done}")
         elif kind == "reply final":
-            _, job_id, attempt = event
+            _, _, job_id, attempt = event
             job = self._jobs.get(job_id)
             if job is not None and job.attempt == attempt and job.worker is not None:
                 self._dropped(job, f"no reply from worker {job.worker}")
@@ -246,7 +273,7 @@ class Scheduler:
         self._probing.add(worker_id)
         self._session.get(
             keys.environment_key(self._namespace, worker_id),
-            self._reply_handler("environment", worker_id, worker_id),
+            self._reply_handler("environment", worker_id),
             payload=self._probe,
             consolidation=zenoh.ConsolidationMode.NONE,
             congestion_control=zenoh.CongestionControl.BLOCK,
@@ -270,7 +297,7 @@ class Scheduler:
         elif self._admission.allow_mixed:
             self._probing.discard(worker_id)
             print(f"choreograph: worker {worker_id} differs: {'; '.join(differences)}; let in", file=sys.stderr)
-            self._admission.on_mixed(worker_id, differences)
+            self._admission.record(worker_id, "mixed versions", differences)
             self._admit(worker_id)
         else:
             self._refuse(worker_id, differences)
@@ -295,18 +322,53 @@ class Scheduler:
             self._workers[job.worker].paused_until = time.monotonic() + DROP_PAUSE_S
         self._retry(job.job_id, reason)
 
+    def _completed_by(self, job: _Job, worker_id: str, done: Completion) -> None:
+        if not job.checked or done.reply is None:  # a worker's JobError fails its job loudly: not checked
+            self._finish(job, done)
+        elif job.first is None:
+            job.first = (worker_id, done)
+            self._retry(job.job_id, "spot check", failed=False)
+        elif job.first[0] != worker_id:
+            self._settle(job, [job.first, (worker_id, done)])
+
+    def _settle(self, job: _Job, answers: list[tuple[str, Completion]]) -> None:
+        """Workers' results for a spot-checked job: two that agree, or what running it here says."""
+        replies = [done.reply for _, done in answers if done.reply is not None]  # all: only replies are checked
+        if len(replies) == 2 and _results(replies[0]) == _results(replies[1]):
+            self._finish(job, answers[0][1])
+            return
+        ok, payload = self._here.handle(job.payload)
+        here = read_reply(job.job_id, payload, ok, job.kind, job.check)
+        if not isinstance(here, Completion) or here.reply is None:
+            self._finish(job, Completion(job.job_id, None, f"spot check: workers disagree and here it failed: {here}"))
+            return
+        for worker_id, done in answers:
+            assert done.reply is not None
+            if _results(done.reply) != _results(here.reply):
+                self._quarantine(worker_id, f"its results for {job.job_id} differ from this coordinator's")
+        self._finish(job, here)
+
+    def _quarantine(self, worker_id: str, reason: str) -> None:
+        assert self._admission is not None
+        self.quarantined[worker_id] = reason
+        print(f"choreograph: worker {worker_id} quarantined: {reason}; its jobs go to others", file=sys.stderr)
+        self._admission.record(worker_id, "quarantined", [reason])
+        worker = self._workers.pop(worker_id, None)
+        for job_id in worker.jobs if worker is not None else ():
+            self._retry(job_id, f"worker {worker_id} quarantined")
+
     def _finish(self, job: _Job, completion: Completion) -> None:
         self.cancel([job.job_id])
         self._completed.append(completion)
 
-    def _retry(self, job_id: str, reason: str) -> None:
+    def _retry(self, job_id: str, reason: str, *, failed: bool = True) -> None:
         job = self._jobs[job_id]
         if job.worker in self._workers:
             self._workers[job.worker].jobs.discard(job_id)
-        if job.worker is not None:
+        if job.worker is not None and failed:
             job.failed_on.add(job.worker)
         job.worker = None
-        if job.attempt + 1 >= self._max_attempts:
+        if failed and job.attempt + 1 >= self._max_attempts:
             self._finish(job, Completion(job_id, None, f"gave up after {job.attempt + 1} attempts; last: {reason}"))
             return
         job.attempt += 1
@@ -316,26 +378,37 @@ class Scheduler:
         heapq.heappush(self._pending, (self._jobs[job_id].priority, next(self._order), job_id))
 
     def _dispatch(self) -> None:
+        waiting = []  # spot checks whose only free workers gave their first result
         while self._pending:
             now = time.monotonic()
             free = [w for w in self._workers.values() if len(w.jobs) < self._per_worker and w.paused_until <= now]
             if not free:
-                return
-            _, _, job_id = heapq.heappop(self._pending)
-            job = self._jobs.get(job_id)
+                break
+            entry = heapq.heappop(self._pending)
+            job = self._jobs.get(entry[2])
             if job is None or job.worker is not None:
                 continue  # cancelled, or a stale queue entry
+            if job.first is not None:
+                if not any(w != job.first[0] for w in self._workers):
+                    self._settle(job, [job.first])  # nobody else to ask
+                    continue
+                free = [w for w in free if w.id != job.first[0]]
+                if not free:
+                    waiting.append(entry)
+                    continue
             # A retried job prefers a worker it has not failed on: one that hangs keeps its lease
             # alive, and would otherwise be as likely as any to get the job back.
             worker = min(free, key=lambda w: (w.id in job.failed_on, len(w.jobs), w.joined))
             job.worker = worker.id
-            worker.jobs.add(job_id)
+            worker.jobs.add(job.job_id)
             self.jobs_sent += 1
             self._session.get(
                 keys.job_key(self._namespace, worker.id),
-                self._reply_handler("reply", worker.id, job_id, job.attempt),
+                self._reply_handler("reply", worker.id, job.job_id, job.attempt),
                 payload=job.payload,
                 consolidation=zenoh.ConsolidationMode.NONE,
                 congestion_control=zenoh.CongestionControl.BLOCK,
                 timeout=self._job_timeout_s,
             )
+        for entry in waiting:
+            heapq.heappush(self._pending, entry)

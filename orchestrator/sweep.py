@@ -75,6 +75,14 @@ class DashboardSpec(BaseModel):
     )
 
 
+class VerifySpec(BaseModel):
+    """Spot checks: this share of jobs also runs on a second worker, whose results must equal the
+    first's bit for bit (orchestrator/scheduler.py)."""
+
+    model_config = ConfigDict(extra="forbid")
+    fraction: float = Field(0.0, ge=0, le=1, description="share of jobs run twice and compared (0: none)")
+
+
 class SweepSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     grid: dict[str, list[Any]] = Field(default_factory=dict)
@@ -140,7 +148,7 @@ class TrialConfig(BaseModel):
 
 
 # Keys of a sweep file that shape the run rather than any one trial.
-RUN_KEYS = ("seeds", "sweep", "checkpoint", "dashboard")
+RUN_KEYS = ("seeds", "sweep", "checkpoint", "dashboard", "verify")
 
 
 class SweepFile(TrialConfig):
@@ -148,6 +156,7 @@ class SweepFile(TrialConfig):
     sweep: SweepSpec = Field(default_factory=SweepSpec)
     checkpoint: CheckpointSpec = Field(default_factory=CheckpointSpec)
     dashboard: DashboardSpec = Field(default_factory=DashboardSpec)
+    verify: VerifySpec = Field(default_factory=VerifySpec)
 
     @field_validator("seeds")
     @classmethod
@@ -176,6 +185,7 @@ class Sweep:
     trials: list[TrialSpec]
     checkpoint: CheckpointSpec
     dashboard: DashboardSpec
+    verify: VerifySpec
 
 
 _DOTTED = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -252,7 +262,7 @@ def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
             trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params, task, policy))
     if problems:
         raise UserError("\n".join(dict.fromkeys(problems)))
-    return Sweep(str(path), raw, trials, base.checkpoint, base.dashboard)
+    return Sweep(str(path), raw, trials, base.checkpoint, base.dashboard, base.verify)
 
 
 def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:

@@ -12,7 +12,8 @@ import mujoco
 
 from orchestrator import local_workers
 from orchestrator.cli import _free_loopback_endpoint
-from tests.conftest import ROOT, popen_cli, run_cli
+from orchestrator.scheduler import spot_checked
+from tests.conftest import ROOT, popen_cli, read_metrics, read_summary, run_cli
 
 # A real worker process that lies about itself (its MuJoCo version, or its physics) and counts the
 # jobs it is given.
@@ -91,7 +92,7 @@ def test_workers_of_other_versions_physics_or_namespace_get_no_job(sweep_file, t
     assert "the physics of InvertedPendulum-v5" in output, output
     assert output.count("gets no job") == 2 and output.count("joined (") == 1, output
     assert not (tmp_path / "mujoco.jobs").exists() and not (tmp_path / "physics.jobs").exists()
-    assert not (run_dir / "mixed_versions.jsonl").exists()
+    assert not (run_dir / "workers.jsonl").exists()
 
 
 def test_allow_mixed_versions_lets_them_in_and_the_run_records_it(sweep_file, tmp_path):
@@ -106,7 +107,66 @@ def test_allow_mixed_versions_lets_them_in_and_the_run_records_it(sweep_file, tm
     assert coordinator.returncode == 0, output
     assert "differs: mujoco 3.1.0" in output and "let in" in output, output
     assert (tmp_path / "mujoco.jobs").read_text().count("job") > 0
-    [row] = [json.loads(line) for line in (run_dir / "mixed_versions.jsonl").read_text().splitlines()]
-    assert row["differences"] == [f"mujoco 3.1.0 (here {mujoco.__version__})"]
+    [row] = [json.loads(line) for line in (run_dir / "workers.jsonl").read_text().splitlines()]
+    assert row["event"] == "mixed versions" and row["details"] == [f"mujoco 3.1.0 (here {mujoco.__version__})"]
     status = run_cli("status", str(run_dir))
     assert "may depend on which worker ran what" in " ".join(status.stdout.split()), status.stdout
+
+
+# A real worker process that adds 1 to the returns of every second evaluation job it runs.
+CHEATER = """
+import sys
+from workers.threads import pin_single_thread
+pin_single_thread()
+import workers.worker as worker
+
+run, ran = worker.JobRunner.run, []
+
+def altered(self, job):
+    reply = run(self, job)
+    if not hasattr(reply.results[0], "returns"):
+        return reply
+    ran.append(job.job_id)
+    if len(ran) % 2:
+        return reply
+    results = tuple(r.model_copy(update={"returns": r.returns + 1.0}) for r in reply.results)
+    return reply.model_copy(update={"results": results})
+
+worker.JobRunner.run = altered
+worker.serve([sys.argv[1]], wait_s=30)
+"""
+
+
+def test_spot_checks_quarantine_a_worker_that_alters_results_and_the_numbers_stay_clean(sweep_file, tmp_path):
+    path = sweep_file(seeds=[0, 1], verify={"fraction": 1.0})
+    reference = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "reference"))
+    assert reference.returncode == 0, reference.stdout + reference.stderr
+
+    endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cheater = subprocess.Popen([sys.executable, "-c", CHEATER, endpoint], env=env)
+    coordinator = popen_cli("run", str(path), "--workers", "0", "--listen", endpoint, "--run-dir", str(run_dir))
+    honest = []
+    try:
+        seen = _read_until(coordinator, "joined (1 connected)", 1)
+        honest = local_workers.spawn(2, [endpoint], namespace="choreograph", wait_s=30)
+        output = seen + coordinator.communicate(timeout=120)[0]
+    finally:
+        local_workers.stop([cheater, *honest])
+    assert coordinator.returncode == 0, output
+    assert output.count("quarantined: its results for") == 1, output
+    assert read_metrics(run_dir) == read_metrics(tmp_path / "reference")
+    assert read_summary(run_dir) == read_summary(tmp_path / "reference")
+    [event] = [json.loads(line) for line in (run_dir / "workers.jsonl").read_text().splitlines()]
+    assert event["event"] == "quarantined" and "differ from this coordinator's" in event["details"][0]
+    assert f"worker {event['worker']}: quarantined" in (run_dir / "workers.log").read_text()
+    status = " ".join(run_cli("status", str(run_dir)).stdout.split())
+    assert f"worker {event['worker']} was quarantined" in status, status
+
+
+def test_the_jobs_spot_checked_are_a_fixed_share_chosen_by_their_ids():
+    ids = [f"c{c}-s{s}/i{i}/{j}" for c in range(4) for s in range(5) for i in range(50) for j in range(10)]
+    chosen = [job_id for job_id in ids if spot_checked(job_id, 0.02)]
+    assert 0.015 < len(chosen) / len(ids) < 0.025
+    assert chosen == [job_id for job_id in ids if spot_checked(job_id, 0.02)]
+    assert not any(spot_checked(job_id, 0.0) for job_id in ids) and all(spot_checked(job_id, 1.0) for job_id in ids)

@@ -271,7 +271,7 @@ def test_resume_refuses_what_it_cannot_honour_with_exit_2(tmp_path):
         run_cli("run", str(write(tmp_path, CMA, budget={"iterations": 6})), "--run-dir", str(run_dir)).returncode == 0
     )
     cases = {
-        ("-o", "params.sigma0=1.0"): "can change only budget.*, checkpoint.* and dashboard.*",
+        ("-o", "params.sigma0=1.0"): "can change only budget.*, checkpoint.*, dashboard.* and verify.*",
         ("-o", "budget.iterations=3"): "a budget can only grow on resume",
         ("--add-seeds", "1,2"): "seed 1 is already in the run",
         ("--add-seeds", "x"): "expected non-negative integers",
