@@ -33,7 +33,7 @@ from workers.contract.policies import LinearPolicy, OpenLoopPolicy
 from workers.environment import describe
 from workers.handlers import JobRunner
 
-CASES = 10_000
+CASES, CASES_PER_EXAMPLE = 10_000, 10
 # Decoding a message may map at most this much more memory (4 times the largest message allowed).
 MEMORY_BYTES = 4 * wire.MAX_MESSAGE_BYTES
 
@@ -182,20 +182,24 @@ def test_a_decoder_reachable_from_the_network_only_raises_its_own_error_and_stay
     expected = type(decode(raw))  # the seed itself decodes
     outcomes = {"decoded": 0, "refused": 0}
 
-    # Hypothesis draws each case's seed; the mutations are drawn from it (drawing each from
-    # Hypothesis costs ~50 us a draw, too much for 10,000 cases of 13 decoders).
-    @settings(max_examples=CASES, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    # Hypothesis draws a seed per example, and the example's cases are drawn from it: drawing each
+    # mutation from Hypothesis costs ~0.4 ms a case, too much for 10,000 cases of 13 decoders.
+    @settings(
+        max_examples=CASES // CASES_PER_EXAMPLE, deadline=None, database=None, suppress_health_check=list(HealthCheck)
+    )
     @given(st.integers(0, 2**64))
     def fuzz(seed):
-        mutated = _mutate(raw, random.Random(seed))
-        try:
-            decoded = decode(mutated)
-        except wire.ProtocolError:
-            outcomes["refused"] += 1
-            return
-        assert isinstance(decoded, expected)
-        outcomes["decoded"] += 1
+        rng = random.Random(seed)
+        for _ in range(CASES_PER_EXAMPLE):
+            mutated = _mutate(raw, rng)
+            try:
+                decoded = decode(mutated)
+            except wire.ProtocolError:
+                outcomes["refused"] += 1
+                continue
+            assert isinstance(decoded, expected), mutated[:200]
+            outcomes["decoded"] += 1
 
     with _address_space_capped(MEMORY_BYTES):
         fuzz()
-    assert outcomes["refused"] > CASES / 4, outcomes  # the mutations do reach the checks
+    assert sum(outcomes.values()) == CASES and outcomes["refused"] > CASES / 4, outcomes  # they reach the checks
