@@ -6,7 +6,8 @@ a worker costs (its physics fingerprint of each task).
 
 Each link carries the same small job (one InvertedPendulum-v5 episode of a policy that topples it
 within a few steps) through the real scheduler to one real worker process, all on loopback:
-first one job at a time (the round trip), then 64 in flight (throughput). The three links
+first one job at a time (the round trip), then 2,000 submitted 64 at a time (throughput; the
+scheduler keeps 2 in flight per worker, so this is one worker's pipelined rate). The three links
 alternate, REPEATS times; medians are printed, and the ratios to plain TCP.
 """
 
@@ -14,6 +15,7 @@ from workers.threads import pin_single_thread
 
 pin_single_thread()
 
+import importlib.metadata  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -90,7 +92,7 @@ def link(name: str, folder: Path) -> tuple[float, float]:
 
 
 def main() -> None:
-    print(describe())
+    print(f"machine: {describe({'eclipse-zenoh': importlib.metadata.version('eclipse-zenoh')})}")
     links = ["tcp", "tls", "tls via router"]
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch) / "certs"
@@ -102,7 +104,7 @@ def main() -> None:
     tcp_trip = statistics.median(r[0] for r in results["tcp"])
     tcp_rate = statistics.median(r[1] for r in results["tcp"])
     print(f"\none worker process on loopback, medians of {REPEATS} repeats")
-    print(f"{'link':<16}{'round trip':>12}{'vs tcp':>8}{'jobs/s, 64 in flight':>24}{'vs tcp':>8}")
+    print(f"{'link':<16}{'round trip':>12}{'vs tcp':>8}{'jobs/s, pipelined':>24}{'vs tcp':>8}")
     for name in links:
         trip = statistics.median(r[0] for r in results[name])
         rate = statistics.median(r[1] for r in results[name])
