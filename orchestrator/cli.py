@@ -328,8 +328,11 @@ def _warn(text: str) -> None:
 
 def _serving(args: argparse.Namespace) -> _Zenoh | _InProcess:
     if args.in_process:
-        if args.listen is not None or args.connect is not None or args.workers is not None:
-            raise UserError("--in-process runs every job in this process: it takes no --listen, --connect or --workers")
+        if any(x is not None for x in (args.listen, args.connect, args.workers, args.zenoh_config)):
+            raise UserError(
+                "--in-process runs every job in this process: "
+                "it takes no --listen, --connect, --workers or --zenoh-config"
+            )
         return _InProcess()
     zenoh_config = _zenoh_config(args.zenoh_config)
     if args.connect is not None:
@@ -393,10 +396,13 @@ class _Zenoh:
     def start(self, rundir, tasks, verify: float):
         from orchestrator import local_workers
         from orchestrator.scheduler import Admission, Scheduler
-        from workers.contract.environment import Probe
+        from workers.contract.environment import MAX_TASKS, Probe
         from workers.environment import describe
 
-        probe = Probe(tasks=tuple(dict.fromkeys(tasks)))
+        distinct = tuple(dict.fromkeys(tasks))
+        if len(distinct) > MAX_TASKS:
+            raise UserError(f"a run of {len(distinct)} distinct tasks: workers are checked for at most {MAX_TASKS}")
+        probe = Probe(tasks=distinct)
         # Worker output goes to a file: several processes writing to one terminal garble the live table.
         self.log_path = rundir.path / "workers.log"
         self.log = log = open(self.log_path, "ab")

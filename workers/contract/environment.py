@@ -13,10 +13,9 @@ from typing import Annotated, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from workers.contract.motion import ImitateSpec
-from workers.contract.wire import ProtocolError
+from workers.contract.wire import MAX_MESSAGE_BYTES, ProtocolError
 
-MAX_PROBE_BYTES = 8 * 2**20
-MAX_TASKS = 16
+MAX_TASKS = 256
 Version = Annotated[str, Field(max_length=100)]
 
 
@@ -60,8 +59,8 @@ def encode(message: Probe | Environment) -> bytes:
 
 
 def decode(data: bytes, expected: type[M]) -> M:
-    if len(data) > MAX_PROBE_BYTES:
-        raise ProtocolError(f"message of {len(data)} bytes exceeds the {MAX_PROBE_BYTES}-byte limit")
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(f"message of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit")
     try:
         return expected.model_validate_json(data)
     except (ValidationError, ValueError) as exc:
