@@ -39,8 +39,8 @@ lock:
 	.lock-venv/bin/pip install --quiet '.[dev,docs]'
 	{ echo "# choreograph's lock (pip constraints) for \`make demo\`, \`make test\` and worker hosts; \`make lock\` rewrites it."; \
 	  echo "# Written by make lock on $$(date -u +%F) ($$(.lock-venv/bin/python -V), $$(uname -s) $$(uname -m))."; \
-	  .lock-venv/bin/pip freeze --exclude-editable | grep -v -i -e '^choreograph' -e ' @ '; } > $(LOCK)
-	rm -rf .lock-venv
+	  .lock-venv/bin/pip freeze --all --exclude-editable | grep -v -i -e '^choreograph' -e '^pip==' -e ' @ '; } > $(LOCK)
+	rm -rf .lock-venv build
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -35,7 +35,6 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from orchestrator.errors import UserError
 
-ROLES = ("coordinator", "worker")  # per namespace; routers serve them all
 ROUTER = "router"
 CA_DAYS, LEAF_DAYS = 3650, 825
 _HOST = re.compile(
@@ -107,8 +106,8 @@ def _ca() -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
     return key, cert
 
 
-def common_name(role: str, namespace: str | None = None) -> str:
-    return role if namespace is None else f"{role}@{namespace}"
+def common_name(role: str, namespace: str) -> str:
+    return f"{role}@{namespace}"
 
 
 def _leaf(
@@ -232,16 +231,7 @@ def init(folder: Path, hosts: list[str], namespaces: list[str]) -> list[Path]:
     for ns in namespaces:
         home = folder_of(folder, ns, namespaces)
         home.mkdir(mode=0o700, exist_ok=True)
-        coordinator = common_name("coordinator", ns)
-        identity(
-            home, "coordinator", coordinator, True, _acl([ns], workers_connect=True), f"namespace {ns}'s coordinator"
-        )
-        identity(
-            home,
-            "worker",
-            common_name("worker", ns),
-            False,
-            _acl([ns], workers_connect=False),
-            f"namespace {ns}'s workers",
-        )
+        for role, serves in (("coordinator", True), ("worker", False)):
+            acl = _acl([ns], workers_connect=serves)  # workers connect to coordinators, never to workers
+            identity(home, role, common_name(role, ns), serves, acl, f"namespace {ns}'s {role}")
     return written

@@ -43,9 +43,9 @@ worker.serve([endpoint], namespace="lab", wait_s=30)
 """
 
 
-def _faker(lie: str, jobs_file, endpoint: str) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-c", FAKER, lie, str(jobs_file), endpoint], env=env)
+def _script(code: str, *args: str) -> subprocess.Popen:
+    """A worker of the tests' own making, from this checkout."""
+    return subprocess.Popen([sys.executable, "-c", code, *args], env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
 def _run(path, run_dir, endpoint: str, *flags: str) -> subprocess.Popen:
@@ -64,29 +64,31 @@ def _run(path, run_dir, endpoint: str, *flags: str) -> subprocess.Popen:
     )
 
 
-def _read_until(proc: subprocess.Popen, needle: str, times: int) -> str:
-    seen = []
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        seen.append(line)
-        if "".join(seen).count(needle) >= times:
-            break
-    return "".join(seen)
+def _finished_by_honest_workers(
+    coordinator: subprocess.Popen, needle: str, times: int, endpoint: str, namespace: str, count: int, others: list
+) -> str:
+    """The coordinator's whole output, `count` honest workers started once it has said `needle`
+    `times` times; the workers and `others` stopped after."""
+    seen, honest = [], []
+    assert coordinator.stdout is not None
+    try:
+        for line in coordinator.stdout:
+            seen.append(line)
+            if "".join(seen).count(needle) >= times:
+                break
+        honest = local_workers.spawn(count, [endpoint], namespace=namespace, wait_s=30)
+        return "".join(seen) + coordinator.communicate(timeout=120)[0]
+    finally:
+        local_workers.stop(others + honest)
 
 
 def test_workers_of_other_versions_physics_or_namespace_get_no_job(sweep_file, tmp_path):
     path = sweep_file(seeds=[0])
     endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
     coordinator = _run(path, run_dir, endpoint)
-    fakers = [_faker(lie, tmp_path / f"{lie}.jobs", endpoint) for lie in ("mujoco", "physics")]
+    fakers = [_script(FAKER, lie, str(tmp_path / f"{lie}.jobs"), endpoint) for lie in ("mujoco", "physics")]
     elsewhere = local_workers.spawn(1, [endpoint], namespace="choreograph", wait_s=30)  # another run's namespace
-    honest = []
-    try:
-        seen = _read_until(coordinator, "gets no job", 2)
-        honest = local_workers.spawn(1, [endpoint], namespace="lab", wait_s=30)
-        output = seen + coordinator.communicate(timeout=120)[0]
-    finally:
-        local_workers.stop(fakers + elsewhere + honest)
+    output = _finished_by_honest_workers(coordinator, "gets no job", 2, endpoint, "lab", 1, fakers + elsewhere)
     assert coordinator.returncode == 0, output
     assert f"mujoco 3.1.0 (here {mujoco.__version__})" in output, output
     assert "the physics of InvertedPendulum-v5" in output, output
@@ -99,7 +101,7 @@ def test_allow_mixed_versions_lets_them_in_and_the_run_records_it(sweep_file, tm
     path = sweep_file(seeds=[0])
     endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
     coordinator = _run(path, run_dir, endpoint, "--allow-mixed-versions")
-    faker = _faker("mujoco", tmp_path / "mujoco.jobs", endpoint)
+    faker = _script(FAKER, "mujoco", str(tmp_path / "mujoco.jobs"), endpoint)
     try:
         output = coordinator.communicate(timeout=120)[0]
     finally:
@@ -143,16 +145,9 @@ def test_spot_checks_quarantine_a_worker_that_alters_results_and_the_numbers_sta
     assert reference.returncode == 0, reference.stdout + reference.stderr
 
     endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cheater = subprocess.Popen([sys.executable, "-c", CHEATER, endpoint], env=env)
+    cheater = _script(CHEATER, endpoint)
     coordinator = popen_cli("run", str(path), "--workers", "0", "--listen", endpoint, "--run-dir", str(run_dir))
-    honest = []
-    try:
-        seen = _read_until(coordinator, "joined (1 connected)", 1)
-        honest = local_workers.spawn(2, [endpoint], namespace="choreograph", wait_s=30)
-        output = seen + coordinator.communicate(timeout=120)[0]
-    finally:
-        local_workers.stop([cheater, *honest])
+    output = _finished_by_honest_workers(coordinator, "joined (1 connected)", 1, endpoint, "choreograph", 2, [cheater])
     assert coordinator.returncode == 0, output
     assert output.count("quarantined: its results for") == 1, output
     assert read_metrics(run_dir) == read_metrics(tmp_path / "reference")
