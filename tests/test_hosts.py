@@ -199,7 +199,7 @@ while True:
 """
 
 
-def test_a_run_through_a_router_loses_and_regains_its_worker_hosts_with_the_numbers_of_one_host(
+def test_a_run_through_meshed_routers_loses_and_regains_its_worker_hosts_with_the_numbers_of_one_host(
     hosts, certs, router, tmp_path
 ):
     sweep = {
@@ -231,10 +231,16 @@ def test_a_run_through_a_router_loses_and_regains_its_worker_hosts_with_the_numb
         str(run_dir),
     )
     worker_config = str(certs / "choreograph" / "worker.json5")
-    for host in ("w1", "w2"):
-        hosts.cli(
-            host, "worker", "--connect", hosts.router_endpoint(host), "--zenoh-config", worker_config, "--procs", "1"
-        )
+    # Worker host 2 has a router of its own, meshed with the first: its worker reaches the
+    # coordinator through both.
+    local_router = f"tls/127.0.0.1:{PORT + 1}"
+    meshed = hosts.cli(
+        "w2", "router", "--listen", local_router, "--connect", hosts.router_endpoint("w2"),
+        "--zenoh-config", str(certs / "router.json5"),
+    )  # fmt: skip
+    meshed.wait_for("meshed with")
+    for host, endpoint in (("w1", hosts.router_endpoint("w1")), ("w2", local_router)):
+        hosts.cli(host, "worker", "--connect", endpoint, "--zenoh-config", worker_config, "--procs", "1")
     forger = hosts.python("w2", FORGER, hosts.router_endpoint("w2"), worker_config)
     forger.wait_for("forging")
     coordinator.wait_for("joined (2 connected)")
