@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import base64
 import json
 import stat
 
 import pytest
+import zenoh
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
@@ -129,3 +131,33 @@ def test_listening_beyond_this_host_without_tls_warns_and_names_certs_init(sweep
     assert result.returncode == 0, result.stdout + result.stderr
     text = " ".join(result.stdout.split())
     assert "anyone who reaches this port can join as a worker" in text and "choreograph certs init" in text, text
+
+
+def test_a_listener_with_the_workers_key_is_refused_by_workers(tmp_path):
+    """A stolen worker key cannot pose as a coordinator: its certificate names no host and is for
+    client use only, so a worker connecting to such a listener refuses it."""
+    folder = tmp_path / "certs"
+    assert run_cli("certs", "init", str(folder), "--hosts", "127.0.0.1").returncode == 0
+    endpoint = _free_loopback_endpoint().replace("tcp/", "tls/")
+    impostor = _config(folder / "worker.json5")
+    tls = impostor["transport"]["link"]["tls"]
+    for name in ("certificate", "private_key"):
+        tls[f"listen_{name}_base64"] = tls[f"connect_{name}_base64"]
+    (tmp_path / "impostor.json5").write_text(json.dumps(impostor))
+    genuine = _config(folder / "coordinator.json5")
+    (tmp_path / "genuine.json5").write_text(json.dumps(genuine))
+    assert base64.b64decode(tls["listen_certificate_base64"]) == (folder / "worker.pem").read_bytes()
+
+    for listener, refused in (("impostor.json5", True), ("genuine.json5", False)):
+        server = zenoh.open(keys.config("peer", listen=[endpoint], base=tmp_path / listener))
+        try:
+            client_conf = keys.config("client", connect=[endpoint], base=folder / "worker.json5")
+            client_conf.insert_json5("connect/timeout_ms", "2000")
+            try:
+                zenoh.open(client_conf).close()
+                connected = True
+            except zenoh.ZError:
+                connected = False
+        finally:
+            server.close()
+        assert connected is not refused, listener
