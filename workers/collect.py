@@ -57,7 +57,7 @@ def run_slot(
     for t in range(frames):
         action = policy(obs) + std * rng.standard_normal(info.act_dim)
         obs_buf[t], act_buf[t] = obs, action
-        obs, reward, term, trunc, _ = env.step(np.clip(action, info.act_low, info.act_high))
+        obs, reward, term, trunc, _ = task.step(np.clip(action, info.act_low, info.act_high))
         rewards[t] = reward
         steps += 1
         episode_return += float(reward)

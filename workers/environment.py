@@ -32,7 +32,7 @@ def fingerprint(spec: TaskSpec) -> Fingerprint:
     obs, _ = env.reset(seed=0)
     for t in range(FINGERPRINT_STEPS):
         action = middle + 0.5 * half * np.sin(0.3 * t + np.arange(info.act_dim))
-        obs, reward, terminated, truncated, _ = env.step(action)
+        obs, reward, terminated, truncated, _ = task.step(action)
         digest.update(np.asarray(obs, dtype=np.float64).tobytes())
         digest.update(np.float64(reward).tobytes())
         if terminated or truncated:

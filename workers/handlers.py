@@ -7,6 +7,7 @@ its reply's bytes and never raises: a bad job or a failure inside a handler beco
 
 from __future__ import annotations
 
+import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -147,7 +148,11 @@ class JobRunner:
     def run(self, job: wire.Job) -> wire.Reply:
         started = time.perf_counter()
         if job.task not in self._tasks:
-            self._tasks[job.task] = Task(job.task)
+            self._tasks[job.task] = task = Task(job.task)
+            if isinstance(job.task, str) and not task.lean:
+                print(
+                    f"worker {self.worker_id}: {job.task} has no lean step; gymnasium's step runs it", file=sys.stderr
+                )
         results = HANDLERS[job.kind](self._tasks[job.task], job.policy, job.requests)
         return wire.Reply(
             job_id=job.job_id, worker=self.worker_id, seconds=time.perf_counter() - started, results=tuple(results)

@@ -34,14 +34,13 @@ def run_episode(
     Observations the policy saw are written to `obs_buffer` rows [0, length); `on_frame(i)` is
     called after the reset (i = 0) and after each step i.
     """
-    env = task.env
-    obs, _ = env.reset(seed=int(seed), options=policy.reset_options)
+    obs, _ = task.env.reset(seed=int(seed), options=policy.reset_options)
     total, max_steps = 0.0, min(task.info.max_episode_steps, policy.horizon or task.info.max_episode_steps)
     if on_frame is not None:
         on_frame(0)
     for t in range(max_steps):
         obs_buffer[t] = obs
-        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        obs, reward, terminated, truncated, _ = task.step(policy(obs))
         total += float(reward)
         if on_frame is not None:
             on_frame(t + 1)

@@ -28,7 +28,7 @@ def simulate_window(env: Imitation, task: Task, request: Simulate) -> Simulated:
     ended = False
     steps = window
     for k in range(window):
-        _, r, terminated, truncated, _ = env.step(actions[k])
+        _, r, terminated, truncated, _ = task.step(actions[k])
         cost, reward, errors[k] = cost + 1.0 - r, reward + r, env.errors
         if terminated:  # a fall costs the window's remaining steps in full
             ended, cost, steps = True, cost + window - k - 1, k + 1

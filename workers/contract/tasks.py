@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 from workers.contract.motion import ImitateSpec
+from workers.lean import Step, lean_step
 from workers.motion import imitate
 
 TaskSpec = str | ImitateSpec
@@ -44,16 +45,20 @@ class TaskInfo:
 class Task:
     """One environment instance, stepped without gymnasium's wrappers.
 
-    Rollouts step `env.unwrapped` and count the time limit themselves: the wrappers add per-step
+    Rollouts call `step`, which is `env.unwrapped`'s step, or its lean equivalent (workers/lean.py)
+    where there is one (`lean`), and count the time limit themselves: the wrappers add per-step
     Python calls and checks that a validated policy does not need.
     """
 
     env: MujocoEnv | imitate.Imitation
+    step: Step
+    lean: bool
 
     def __init__(self, spec: TaskSpec):
         if isinstance(spec, ImitateSpec):
             self.task_id = spec.label
             self.env = env = imitate.from_spec(spec)
+            self.step, self.lean = env.step, False
             self.info = TaskInfo(
                 obs_dim=env.obs_dim,
                 act_dim=env.act_dim,
@@ -68,6 +73,8 @@ class Task:
         wrapped = gym.make(spec)
         self.task_id = spec
         self.env = cast(MujocoEnv, wrapped.unwrapped)
+        lean = lean_step(self.env)
+        self.step, self.lean = lean or self.env.step, lean is not None
         box = cast(gym.spaces.Box, self.env.action_space)
         assert wrapped.spec is not None and wrapped.spec.max_episode_steps is not None
         self.info = TaskInfo(
