@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/wire_cost.py
 	$(BIN)/python benchmarks/imitate_step.py
 	$(BIN)/python benchmarks/secure_cost.py
+	$(BIN)/python benchmarks/lean_step.py
 
 # The newest versions pyproject.toml allows, installed into a scratch venv and pinned. Review the
 # diff, run `make test`, and commit both.

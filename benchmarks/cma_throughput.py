@@ -117,6 +117,10 @@ def bare_loop(task: Task) -> dict:
 
 
 class _Recorder:
+    """The policy, keeping each action it takes (an Actor, as rollouts take)."""
+
+    reset_options, horizon = None, None
+
     def __init__(self, policy):
         self.policy, self.actions = policy, []
 
