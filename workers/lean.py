@@ -47,43 +47,42 @@ def _simulate(env: Any) -> Callable[[np.ndarray], None]:
     return simulate
 
 
-def _hopper(env: Any) -> Step:
+def _upright(env: Any, healthy: Callable[[], bool]) -> Step:
+    """Hopper and Walker2d: forward speed plus a reward while `healthy()`, less the control cost;
+    terminated once not healthy."""
     simulate, qpos, qvel, dt = _simulate(env), env.data.qpos, env.data.qvel, env.dt
     forward, ctrl_cost, healthy_reward = env._forward_reward_weight, env._ctrl_cost_weight, env._healthy_reward
     terminate, skip = env._terminate_when_unhealthy, 1 if env._exclude_current_positions_from_observation else 0
+
+    def step(action: np.ndarray) -> tuple[np.ndarray, Any, bool, bool, dict]:
+        before = qpos[0]
+        simulate(action)
+        x_velocity = (qpos[0] - before) / dt
+        observation = np.concatenate((qpos[skip:], np.clip(qvel, -10, 10)))
+        ok = healthy()
+        reward = (forward * x_velocity + ok * healthy_reward) - ctrl_cost * np.sum(np.square(action))
+        return observation, reward, (not ok) and terminate, False, {}
+
+    return step
+
+
+def _hopper(env: Any) -> Step:
+    qpos, qvel = env.data.qpos, env.data.qvel
     (min_state, max_state), (min_z, max_z) = env._healthy_state_range, env._healthy_z_range
     min_angle, max_angle = env._healthy_angle_range
 
-    def step(action: np.ndarray) -> tuple[np.ndarray, Any, bool, bool, dict]:
-        before = qpos[0]
-        simulate(action)
-        x_velocity = (qpos[0] - before) / dt
-        observation = np.concatenate((qpos[skip:], np.clip(qvel, -10, 10)))
+    def healthy() -> bool:
         state = np.concatenate((qpos[2:], qvel))
-        healthy = bool(((min_state < state) & (state < max_state)).all()) and min_z < qpos[1] < max_z
-        healthy = healthy and min_angle < qpos[2] < max_angle
-        reward = (forward * x_velocity + healthy * healthy_reward) - ctrl_cost * np.sum(np.square(action))
-        return observation, reward, (not healthy) and terminate, False, {}
+        ok = bool(((min_state < state) & (state < max_state)).all()) and min_z < qpos[1] < max_z
+        return ok and min_angle < qpos[2] < max_angle
 
-    return step
+    return _upright(env, healthy)
 
 
 def _walker2d(env: Any) -> Step:
-    simulate, qpos, qvel, dt = _simulate(env), env.data.qpos, env.data.qvel, env.dt
-    forward, ctrl_cost, healthy_reward = env._forward_reward_weight, env._ctrl_cost_weight, env._healthy_reward
-    terminate, skip = env._terminate_when_unhealthy, 1 if env._exclude_current_positions_from_observation else 0
+    qpos = env.data.qpos
     (min_z, max_z), (min_angle, max_angle) = env._healthy_z_range, env._healthy_angle_range
-
-    def step(action: np.ndarray) -> tuple[np.ndarray, Any, bool, bool, dict]:
-        before = qpos[0]
-        simulate(action)
-        x_velocity = (qpos[0] - before) / dt
-        observation = np.concatenate((qpos[skip:], np.clip(qvel, -10, 10)))
-        healthy = bool(min_z < qpos[1] < max_z and min_angle < qpos[2] < max_angle)
-        reward = (forward * x_velocity + healthy * healthy_reward) - ctrl_cost * np.sum(np.square(action))
-        return observation, reward, (not healthy) and terminate, False, {}
-
-    return step
+    return _upright(env, lambda: bool(min_z < qpos[1] < max_z and min_angle < qpos[2] < max_angle))
 
 
 def _runner(env: Any, skip_if_excluded: int) -> Step:
