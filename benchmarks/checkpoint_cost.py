@@ -22,7 +22,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import yaml  # noqa: E402
-from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
+from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import checkpoints, sweep  # noqa: E402
 from orchestrator.rundir import RunDir, latest_checkpoint  # noqa: E402

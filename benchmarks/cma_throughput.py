@@ -32,7 +32,7 @@ from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
+from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
 from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402

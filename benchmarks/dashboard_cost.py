@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 import rerun as rr  # noqa: E402
 import yaml  # noqa: E402
 import zenoh  # noqa: E402
-from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
+from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import local_workers, sweep  # noqa: E402
 from orchestrator.cli import _free_loopback_endpoint  # noqa: E402

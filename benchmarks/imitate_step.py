@@ -15,7 +15,7 @@ import time  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
+from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator.imitation import ImitateConfig, resolve  # noqa: E402
 from workers.contract.tasks import Task  # noqa: E402

@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).parent))  # cma_throughput's loops, beside
 import cma_throughput  # noqa: E402
 import numpy as np  # noqa: E402
 from cma_throughput import alternate, raw_loop, record_episodes, rollout_loop  # noqa: E402
-from machine import describe  # noqa: E402
+from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
 from workers.contract.tasks import Task  # noqa: E402

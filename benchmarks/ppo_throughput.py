@@ -26,7 +26,7 @@ from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
 import torchrl  # noqa: E402
-from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
+from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
 from tensordict.nn import TensorDictModule  # noqa: E402
 from tensordict.nn.distributions import AddStateIndependentNormalScale  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402

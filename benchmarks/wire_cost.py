@@ -19,7 +19,7 @@ import statistics  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 
-from machine import describe  # noqa: E402  (benchmarks/machine.py, beside this script)
+from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from algorithms.ars import Ars, ArsParams  # noqa: E402
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402

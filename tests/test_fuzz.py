@@ -28,7 +28,7 @@ from tests.test_collect import collect_job
 from tests.test_tracking_methods import WALK
 from workers.contract import environment, wire
 from workers.contract.environment import Environment, Probe
-from workers.contract.kinds import Evaluate, Perturb, Record, Simulate
+from workers.contract.kinds import Evaluate, Perturb, Ping, Record, Simulate
 from workers.contract.policies import LinearPolicy, OpenLoopPolicy
 from workers.environment import describe
 from workers.handlers import JobRunner
@@ -70,7 +70,9 @@ def _messages() -> dict[str, tuple[bytes, object]]:
             policy=OpenLoopPolicy(steps=3),
             requests=(Simulate(start=np.zeros(0), offsets=np.zeros((3, 28)), sigma=0.1, noise_seed=5),),
         ),
+        "ping": wire.Job(job_id="t/i0/5", task="InvertedPendulum-v5", policy=linear, requests=(Ping(), Ping())),
     }
+    assert set(jobs) == set(wire.REQUESTS), "every request kind is fuzzed"  # a new kind joins here
     out: dict[str, tuple[bytes, object]] = {}
     for name, job in jobs.items():
         out[f"job ({name})"] = (wire.encode(job), lambda data: wire.decode(data, wire.Job))
@@ -183,7 +185,7 @@ def test_a_decoder_reachable_from_the_network_only_raises_its_own_error_and_stay
     outcomes = {"decoded": 0, "refused": 0}
 
     # Hypothesis draws a seed per example, and the example's cases are drawn from it: drawing each
-    # mutation from Hypothesis costs ~0.4 ms a case, too much for 10,000 cases of 13 decoders.
+    # mutation from Hypothesis costs ~0.4 ms a case, too much for 10,000 cases of 15 decoders.
     @settings(
         max_examples=CASES // CASES_PER_EXAMPLE, deadline=None, database=None, suppress_health_check=list(HealthCheck)
     )

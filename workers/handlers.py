@@ -24,6 +24,8 @@ from workers.contract.kinds import (
     Evaluate,
     Evaluated,
     Perturb,
+    Ping,
+    Pong,
     Record,
     Recorded,
     Simulate,
@@ -136,6 +138,11 @@ def _perturb(task: Task, spec: PolicySpec, requests: Sequence[Perturb]) -> list[
         )
         out.append(Antithetic(plus=plus, minus=minus))
     return out
+
+
+@handles(Ping)
+def _ping(task: Task, spec: PolicySpec, requests: Sequence[Ping]) -> list[Pong]:
+    return [Pong() for _ in requests]
 
 
 class JobRunner:

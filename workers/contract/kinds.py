@@ -312,3 +312,16 @@ class Simulate(Request):
         if result.actions.shape[1] != act_dim or result.actions.shape[0] > steps:
             return f"actions {result.actions.shape}, not up to {steps} steps of {act_dim}"
         return None
+
+
+class Pong(Result):
+    """A ping's answer: nothing but the fact that it came back."""
+
+
+class Ping(Request):
+    """A job that does nothing: what the path between coordinator and worker costs by itself
+    (encoding, Zenoh, the scheduler, the worker's loop), as benchmarks/dispatch_rtt.py and
+    benchmarks/soak.py measure it. The job's task is built once, as for any job, and never stepped."""
+
+    KIND: ClassVar[str] = "ping"
+    RESULT: ClassVar[type[Result]] = Pong
