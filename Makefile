@@ -21,15 +21,16 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/python -m pytest
 
+# Each benchmark also writes its figures to $(RESULTS); plots.py draws docs/performance.md's plots from them.
+RESULTS := benchmarks/results
+BENCHMARKS := dispatch_rtt soak scale cma_throughput ppo_throughput lean_step checkpoint_cost dashboard_cost \
+	wire_cost imitate_step secure_cost
+
 bench: $(STAMP)
-	$(BIN)/python benchmarks/cma_throughput.py
-	$(BIN)/python benchmarks/ppo_throughput.py
-	$(BIN)/python benchmarks/checkpoint_cost.py
-	$(BIN)/python benchmarks/dashboard_cost.py
-	$(BIN)/python benchmarks/wire_cost.py
-	$(BIN)/python benchmarks/imitate_step.py
-	$(BIN)/python benchmarks/secure_cost.py
-	$(BIN)/python benchmarks/lean_step.py
+	$(BIN)/pip install --quiet -c $(LOCK) -e '.[dev,docs,bench]'
+	mkdir -p $(RESULTS)
+	for name in $(BENCHMARKS); do $(BIN)/python benchmarks/$$name.py --json $(RESULTS)/$$name.json || exit 1; done
+	$(BIN)/python benchmarks/plots.py $(RESULTS) docs
 
 # The newest versions pyproject.toml allows, installed into a scratch venv and pinned. Review the
 # diff, run `make test`, and commit both.
@@ -37,7 +38,7 @@ lock:
 	rm -rf .lock-venv
 	$(PYTHON) -m venv .lock-venv
 	.lock-venv/bin/pip install --quiet --upgrade pip
-	.lock-venv/bin/pip install --quiet '.[dev,docs]'
+	.lock-venv/bin/pip install --quiet '.[dev,docs,bench]'
 	{ echo "# choreograph's lock (pip constraints) for \`make demo\`, \`make test\` and worker hosts; \`make lock\` rewrites it."; \
 	  echo "# Written by make lock on $$(date -u +%F) ($$(.lock-venv/bin/python -V), $$(uname -s) $$(uname -m))."; \
 	  .lock-venv/bin/pip freeze --all --exclude-editable | grep -v -i -e '^choreograph' -e '^pip==' -e ' @ '; } > $(LOCK)

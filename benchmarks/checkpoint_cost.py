@@ -6,7 +6,7 @@ for CMA-ES (Hopper-v5, linear policy, popsize 16, with 100 and 1,000 iterations 
 values to carry) and PPO (Hopper-v5, MLP 64x64, after one update), and the time to rebuild each on
 resume, and prints them as fractions of one iteration's worker time measured here.
 
-    python benchmarks/checkpoint_cost.py
+    python benchmarks/checkpoint_cost.py [--json FILE]
 """
 
 from workers.threads import pin_single_thread
@@ -22,7 +22,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import yaml  # noqa: E402
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import checkpoints, sweep  # noqa: E402
 from orchestrator.rundir import RunDir, latest_checkpoint  # noqa: E402
@@ -89,7 +89,7 @@ def tell_without_rollouts(trial: Trial, iterations: int) -> None:
         trial.iteration += 1
 
 
-def measure(name: str, trial: Trial, iteration_s: float, folder: Path) -> None:
+def measure(name: str, trial: Trial, iteration_s: float, folder: Path, figures: Figures) -> None:
     rundir = RunDir.create(folder / name.replace(" ", "_"), {})
     rundir.start_trial(trial.spec.id, {})
     state = trial.state()
@@ -107,10 +107,15 @@ def measure(name: str, trial: Trial, iteration_s: float, folder: Path) -> None:
         f"write {write * 1e3:6.2f} ms, resume {resume * 1e3:7.1f} ms | iteration {iteration_s * 1e3:7.1f} ms"
         f" | {per_iteration / iteration_s:6.2%} of an iteration with checkpoint.every = {EVERY}"
     )
+    figures.add(f"{name}: checkpointing / iteration", per_iteration / iteration_s, "fraction")
+    figures.add(f"{name}: resume", resume * 1e3, "ms")
 
 
 def main() -> None:
-    print(describe({"numpy": np.__version__, "torch": torch.__version__, "cma": importlib.metadata.version("cma")}))
+    args = arguments(__doc__)
+    figures = Figures(
+        describe({"numpy": np.__version__, "torch": torch.__version__, "cma": importlib.metadata.version("cma")})
+    )
     print(f"medians of {REPEATS} repeats; iteration = one iteration's rollouts (and PPO's update) on one core")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -118,11 +123,12 @@ def main() -> None:
         iteration_s = statistics.median(one_iteration(trial)[0] for _ in range(5))
         for total in (100, 1000):
             tell_without_rollouts(trial, total - trial.iteration)
-            measure(f"cma_es, {total} iterations", trial, iteration_s, folder)
+            measure(f"cma_es, {total} iterations", trial, iteration_s, folder, figures)
         trial = trial_of(PPO, folder)
         collect_s, row = one_iteration(trial)
         update_s = trial.spec.params.frames_per_batch / row["update_fps"]
-        measure("ppo, 64x64 MLP", trial, collect_s + update_s, folder)
+        measure("ppo, 64x64 MLP", trial, collect_s + update_s, folder, figures)
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """What the Rerun dashboard costs a run: env-steps/s with it on and off, side by side.
 
-    .venv/bin/python benchmarks/dashboard_cost.py     # about 3 minutes on 2 cores
+    .venv/bin/python benchmarks/dashboard_cost.py [--json FILE]     # about 3 minutes on 2 cores
 
 The same trial loop as `choreograph run` (run_trials, the scheduler, 2 local worker processes over
 Zenoh on loopback), on CMA-ES Hopper-v5 (linear policy, popsize 16, 4 seeds x 320 episodes),
@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 import rerun as rr  # noqa: E402
 import yaml  # noqa: E402
 import zenoh  # noqa: E402
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import local_workers, sweep  # noqa: E402
 from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
@@ -35,6 +35,7 @@ from workers.contract import keys  # noqa: E402
 
 REPEATS = 3
 MOTION_EVERY = 5
+TARGET = 0.98  # on/off
 SWEEP = {
     "name": "dashboard-cost",
     "algorithm": "cma_es",
@@ -91,7 +92,8 @@ def one_run(folder: Path, with_dashboard: bool) -> tuple[float, list[float]]:
 
 
 def main() -> None:
-    print(describe({"rerun-sdk": rr.__version__, "numpy": np.__version__}))
+    args = arguments(__doc__)
+    figures = Figures(describe({"rerun-sdk": rr.__version__, "numpy": np.__version__}))
     rates = {False: [], True: []}
     calls: list[float] = []
     for repeat in range(REPEATS):
@@ -102,11 +104,16 @@ def main() -> None:
             calls += seconds
             print(f"repeat {repeat}: dashboard {'on ' if with_dashboard else 'off'} {rate:,.0f} env-steps/s")
     off, on = statistics.median(rates[False]), statistics.median(rates[True])
-    print(f"median env-steps/s: off {off:,.0f}, on {on:,.0f}; on/off = {on / off:.3f} (target >= 0.98)")
+    print(f"median env-steps/s: off {off:,.0f}, on {on:,.0f}; on/off = {on / off:.3f} (target >= {TARGET})")
     print(
         f"dashboard calls on the coordinator: median {statistics.median(calls) * 1e3:.2f} ms, "
         f"p99 {np.percentile(calls, 99) * 1e3:.2f} ms, {len(calls)} calls"
     )
+    figures.add("dashboard on/off", on / off, "ratio", TARGET)
+    figures.add("env-steps/s, dashboard on", on, "env-steps/s", None, {"dashboard off": off})
+    figures.add("dashboard call median", statistics.median(calls) * 1e3, "ms")
+    figures.add("dashboard call p99", float(np.percentile(calls, 99)) * 1e3, "ms")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

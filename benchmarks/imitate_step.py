@@ -3,7 +3,7 @@ actions, walk on the humanoid, early termination off so every episode is the sam
 `mj_step(nstep=substeps)` on the same model from the same start states. Prints both and their
 ratio, medians of alternated repeats.
 
-    .venv/bin/python benchmarks/imitate_step.py     # or: make bench   (about 30 s)
+    .venv/bin/python benchmarks/imitate_step.py [--json FILE]     # or: make bench   (about 30 s)
 """
 
 from workers.threads import pin_single_thread
@@ -15,7 +15,7 @@ import time  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator.imitation import ImitateConfig, resolve  # noqa: E402
 from workers.contract.tasks import Task  # noqa: E402
@@ -43,10 +43,11 @@ def physics_rate(env: Imitation) -> float:
 
 
 def main() -> None:
+    args = arguments(__doc__)
     spec = resolve(ImitateConfig(imitate="walk", early_termination=False, episode_seconds=STEPS / 30))
     env = Task(spec).env
     assert isinstance(env, Imitation)
-    print(describe({"mujoco": mujoco.__version__, "numpy": np.__version__}))
+    figures = Figures(describe({"mujoco": mujoco.__version__, "numpy": np.__version__}))
     task, physics = [], []
     for _ in range(REPEATS):
         task.append(task_rate(env))
@@ -55,6 +56,9 @@ def main() -> None:
     print(f"tracking task (walk, humanoid, {env.substeps} substeps): {t:,.0f} env steps/s")
     print(f"mj_step(nstep={env.substeps}) alone:                      {p:,.0f} env steps/s")
     print(f"task / physics: {t / p:.2f}   (medians of {REPEATS} alternated repeats of {STEPS} steps)")
+    figures.add("task / physics", t / p, "ratio")
+    figures.add("tracking task", t, "env steps/s", None, {f"mj_step(nstep={env.substeps})": p})
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

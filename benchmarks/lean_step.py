@@ -1,6 +1,6 @@
 """The lean step against gymnasium's, side by side: rollout env-steps/s over raw mj_step.
 
-    .venv/bin/python benchmarks/lean_step.py     # about 2 minutes on 2 cores
+    .venv/bin/python benchmarks/lean_step.py [--json FILE]     # about 2 minutes on 2 cores
 
 For Hopper-v5 and Walker2d-v5, the same episodes (a random linear policy, seeds 0, 1, ... up to
 20,000 env steps) three ways, alternated REPEATS times in one process:
@@ -21,17 +21,18 @@ sys.path.insert(0, str(Path(__file__).parent))  # cma_throughput's loops, beside
 import cma_throughput  # noqa: E402
 import numpy as np  # noqa: E402
 from cma_throughput import alternate, raw_loop, record_episodes, rollout_loop  # noqa: E402
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
 from workers.contract.tasks import Task  # noqa: E402
 
 TASKS = ("Hopper-v5", "Walker2d-v5")
 REPEATS = 5
+TARGET = 0.85  # the lean step's rollout/raw
 cma_throughput.RAW_STEPS = 20_000  # env steps of each loop
 
 
-def compare(task_id: str) -> None:
+def compare(task_id: str, figures: Figures) -> None:
     task = Task(task_id)
     info = task.info
     params = np.random.default_rng(1).normal(scale=0.3, size=num_params(LinearPolicy(), info.obs_dim, info.act_dim))
@@ -59,15 +60,25 @@ def compare(task_id: str) -> None:
         ratios["lean/gymnasium"].append(gym_s / lean_s)
     steps = sum(len(a) for a in actions)
     print(f"\n{task_id}: {len(seeds)} episodes, {steps:,} env steps, medians of {REPEATS} alternated repeats")
-    print(f"  rollout/raw, lean step:       {statistics.median(ratios['lean']):.3f}   target >= 0.85")
+    print(f"  rollout/raw, lean step:       {statistics.median(ratios['lean']):.3f}   target >= {TARGET}")
     print(f"  rollout/raw, gymnasium step:  {statistics.median(ratios['gymnasium']):.3f}")
     print(f"  lean over gymnasium:          {statistics.median(ratios['lean/gymnasium']):.2f}x")
+    figures.add(
+        f"{task_id} rollout/raw, lean step",
+        statistics.median(ratios["lean"]),
+        "ratio",
+        TARGET,
+        {"gymnasium step": statistics.median(ratios["gymnasium"])},
+    )
+    figures.add(f"{task_id} lean over gymnasium", statistics.median(ratios["lean/gymnasium"]), "ratio")
 
 
 def main() -> None:
-    print(f"machine: {describe({'mujoco': importlib.metadata.version('mujoco'), 'numpy': np.__version__})}")
+    args = arguments(__doc__)
+    figures = Figures(describe({"mujoco": importlib.metadata.version("mujoco"), "numpy": np.__version__}))
     for task_id in TASKS:
-        compare(task_id)
+        compare(task_id, figures)
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

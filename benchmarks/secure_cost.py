@@ -2,7 +2,7 @@
 access control (`choreograph certs init`), and through a router, side by side; and what admitting
 a worker costs (its physics fingerprint of each task).
 
-    .venv/bin/python benchmarks/secure_cost.py     # about a minute on 2 cores
+    .venv/bin/python benchmarks/secure_cost.py [--json FILE]     # about a minute on 2 cores
 
 Each link carries the same small job (one InvertedPendulum-v5 episode of a policy that topples it
 within a few steps) through the real scheduler to one real worker process, all on loopback:
@@ -24,7 +24,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import certs, local_workers  # noqa: E402
 from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
@@ -92,7 +92,8 @@ def link(name: str, folder: Path) -> tuple[float, float]:
 
 
 def main() -> None:
-    print(f"machine: {describe({'eclipse-zenoh': importlib.metadata.version('eclipse-zenoh')})}")
+    args = arguments(__doc__)
+    figures = Figures(describe({"eclipse-zenoh": importlib.metadata.version("eclipse-zenoh")}))
     links = ["tcp", "tls", "tls via router"]
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch) / "certs"
@@ -109,6 +110,11 @@ def main() -> None:
         trip = statistics.median(r[0] for r in results[name])
         rate = statistics.median(r[1] for r in results[name])
         print(f"{name:<16}{trip:>9.3f} ms{trip / tcp_trip:>8.2f}{rate:>24,.0f}{rate / tcp_rate:>8.2f}")
+        if name != "tcp":
+            figures.add(f"{name} / tcp round trip", trip / tcp_trip, "ratio")
+            figures.add(f"{name} / tcp jobs/s", rate / tcp_rate, "ratio")
+    figures.add("tcp round trip", tcp_trip, "ms")
+    figures.add("tcp jobs/s", tcp_rate, "jobs/s")
 
     print("\nadmitting a worker: its physics fingerprint of a task, built cold in this process")
     for label, spec in (("Hopper-v5", "Hopper-v5"), ("imitate walk", resolve(ImitateConfig(imitate="walk")))):
@@ -119,6 +125,8 @@ def main() -> None:
             fingerprint(spec)
             seconds.append(time.perf_counter() - started)
         print(f"{label:<16}{1e3 * statistics.median(seconds):>9.1f} ms")
+        figures.add(f"fingerprint, {label}", 1e3 * statistics.median(seconds), "ms")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

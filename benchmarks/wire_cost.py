@@ -1,8 +1,8 @@
 """What the wire costs per job: building, encoding and decoding a job and its reply, as the trial
 loop and a worker do it, for the job shapes the algorithms send, as a share of the 50 ms a job is
-batched to last (orchestrator/trials.py: JOB_TARGET_S).
+batched to last at least (orchestrator/batching.py: JOB_TARGET_S).
 
-    python benchmarks/wire_cost.py
+    python benchmarks/wire_cost.py [--json FILE]
 
 Per shape: microseconds for the four steps (coordinator: build and encode the job, decode the
 reply; worker: decode the job, build and encode the reply), medians of 7 repeats of 200 rounds,
@@ -19,7 +19,7 @@ import statistics  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from algorithms.ars import Ars, ArsParams  # noqa: E402
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
@@ -91,7 +91,8 @@ def measure(policy: PolicySpec, requests: list[wire.Request], runner: JobRunner)
 
 
 def main() -> None:
-    print(describe({}))
+    args = arguments(__doc__)
+    figures = Figures(describe({}))
     runner = JobRunner("bench")
     columns = (
         "rows",
@@ -111,6 +112,9 @@ def main() -> None:
         cells = [f"{len(requests):d}", f"{job_bytes:,d}", f"{reply_bytes:,d}", *(f"{s:.0f}" for s in steps)]
         cells += [f"{total:.0f}", f"{total / (JOB_S * 1e6):.2%}"]
         print(f"{name:34s} " + " ".join(f"{c:>11s}" for c in cells))
+        figures.add(f"{name}: wire / {JOB_S * 1e3:.0f} ms job", total / (JOB_S * 1e6), "fraction")
+        figures.add(f"{name}: wire", total, "us")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

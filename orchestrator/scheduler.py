@@ -123,6 +123,9 @@ class Scheduler:
         self._pending: list[tuple[tuple, int, str]] = []
         self._order = itertools.count()
         self._workers: dict[str, _Worker] = {}
+        # Workers holding fewer than per_worker jobs, oldest first: with hundreds of workers,
+        # dispatch looks only at these (few, once all are busy), not at every worker.
+        self._free: dict[str, None] = {}
         self._completed: list[Completion] = []
         self.jobs_sent = 0
         self._subscriber = zsession.liveliness().declare_subscriber(
@@ -154,8 +157,8 @@ class Scheduler:
         """Forget these jobs; replies still in flight are ignored."""
         for job_id in job_ids:
             job = self._jobs.pop(job_id, None)
-            if job is not None and job.worker in self._workers:
-                self._workers[job.worker].jobs.discard(job_id)
+            if job is not None:
+                self._release(job)
 
     def wait(self, timeout_s: float) -> list[Completion]:
         """Process events for up to `timeout_s` (less once something completes)."""
@@ -226,8 +229,9 @@ class Scheduler:
             elif not alive:
                 self._probing.discard(worker_id)
                 self.refused.pop(worker_id, None)
-                if worker_id in self._workers:
-                    lost = self._workers.pop(worker_id).jobs
+                left = self._remove(worker_id)
+                if left is not None:
+                    lost = left.jobs
                     print(
                         f"choreograph: worker {worker_id} left; {len(lost)} of its jobs go to others", file=sys.stderr
                     )
@@ -313,6 +317,7 @@ class Scheduler:
 
     def _admit(self, worker_id: str) -> None:
         self._workers[worker_id] = _Worker(worker_id, next(self._order))
+        self._free[worker_id] = None
         print(f"choreograph: worker {worker_id} joined ({len(self._workers)} connected)", file=sys.stderr)
 
     def _dropped(self, job: _Job, reason: str) -> None:
@@ -353,7 +358,7 @@ class Scheduler:
         self.quarantined[worker_id] = reason
         print(f"choreograph: worker {worker_id} quarantined: {reason}; its jobs go to others", file=sys.stderr)
         self._admission.record(worker_id, "quarantined", [reason])
-        worker = self._workers.pop(worker_id, None)
+        worker = self._remove(worker_id)
         for job_id in worker.jobs if worker is not None else ():
             self._retry(job_id, f"worker {worker_id} quarantined")
 
@@ -363,8 +368,7 @@ class Scheduler:
 
     def _retry(self, job_id: str, reason: str, *, failed: bool = True) -> None:
         job = self._jobs[job_id]
-        if job.worker in self._workers:
-            self._workers[job.worker].jobs.discard(job_id)
+        self._release(job)
         if job.worker is not None and failed:
             job.failed_on.add(job.worker)
         job.worker = None
@@ -374,6 +378,17 @@ class Scheduler:
         job.attempt += 1
         self._enqueue(job_id)
 
+    def _remove(self, worker_id: str) -> _Worker | None:
+        self._free.pop(worker_id, None)
+        return self._workers.pop(worker_id, None)
+
+    def _release(self, job: _Job) -> None:
+        """Take `job` off its worker's hands (it stays the job's last worker)."""
+        worker = self._workers.get(job.worker or "")
+        if worker is not None and job.job_id in worker.jobs:
+            worker.jobs.discard(job.job_id)
+            self._free[worker.id] = None
+
     def _enqueue(self, job_id: str) -> None:
         heapq.heappush(self._pending, (self._jobs[job_id].priority, next(self._order), job_id))
 
@@ -381,7 +396,7 @@ class Scheduler:
         waiting = []  # spot checks whose only free workers gave their first result
         while self._pending:
             now = time.monotonic()
-            free = [w for w in self._workers.values() if len(w.jobs) < self._per_worker and w.paused_until <= now]
+            free = [w for w in map(self._workers.__getitem__, self._free) if w.paused_until <= now]
             if not free:
                 break
             entry = heapq.heappop(self._pending)
@@ -401,6 +416,8 @@ class Scheduler:
             worker = min(free, key=lambda w: (w.id in job.failed_on, len(w.jobs), w.joined))
             job.worker = worker.id
             worker.jobs.add(job.job_id)
+            if len(worker.jobs) >= self._per_worker:
+                del self._free[worker.id]
             self.jobs_sent += 1
             self._session.get(
                 keys.job_key(self._namespace, worker.id),

@@ -27,6 +27,7 @@ from pydantic import TypeAdapter
 import algorithms
 from algorithms.common.interface import Policy, TrialShape
 from orchestrator import checkpoints
+from orchestrator.batching import requests_per_job
 from orchestrator.errors import UserError
 from orchestrator.executor import Completion, Executor
 from orchestrator.rundir import RunDir, latest_checkpoint
@@ -37,9 +38,6 @@ from workers.contract.policies import PolicySpec, num_params, unflatten
 from workers.contract.tasks import task_info
 
 SUMMARY_EVERY_S = 2.0
-# Long enough that per-job costs (messages, decoding, policy set-up) stay small next to the
-# rollouts, short enough that jobs still spread evenly over the workers.
-JOB_TARGET_S = 0.05
 SIDE_JOBS_WAIT_S = 30.0
 
 
@@ -94,9 +92,8 @@ class Trial:
     def next_jobs(self, workers: int) -> list[wire.Job]:
         """The next iteration's jobs, each holding consecutive requests that can travel together.
 
-        Requests are batched so a job lasts about JOB_TARGET_S (judged by the last iteration),
-        while every worker still gets two jobs of the iteration. How requests are batched never
-        changes a number: each runs on its own seeds and comes back as its own result.
+        How many requests a job holds is orchestrator/batching.py's choice, judged by how long
+        requests of the kind took in the last iteration; it never changes a number.
         """
         if self.started_at is None:
             self.started_at, self.status = time.monotonic() - self.elapsed_s, "running"
@@ -109,7 +106,8 @@ class Trial:
             run = start + 1  # requests[start:run] can share a job
             while run < len(requests) and requests[start].batches_with(requests[run]):
                 run += 1
-            per_job = self._per_job(requests[start].KIND, run - start, workers)
+            seconds = self._seconds_per_request.get(requests[start].KIND)
+            per_job = requests_per_job(seconds, run - start, workers)
             for first in range(start, run, per_job):
                 last = min(first + per_job, run)
                 job_id = f"{self.spec.id}/i{self.iteration}/{first}-{last}"
@@ -118,14 +116,6 @@ class Trial:
                 jobs.append(wire.Job(job_id=job_id, task=self.spec.task, policy=self.spec.policy, requests=batch))
             start = run
         return jobs
-
-    def _per_job(self, kind: str, requests: int, workers: int) -> int:
-        seconds = self._seconds_per_request.get(kind)
-        if seconds is None:
-            return 1
-        by_time = round(JOB_TARGET_S / max(seconds, 1e-6))
-        by_balance = requests // (2 * max(workers, 1))
-        return max(1, min(by_time, by_balance, wire.MAX_ROWS))
 
     def take(self, job_id: str, reply: wire.Reply) -> bool:
         """Store a job's results; True once the iteration has all of them."""

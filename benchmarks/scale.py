@@ -1,0 +1,230 @@
+"""The scheduler at 10 to 1,000 workers: the real coordinator (Scheduler, jobs encoded and replies
+decoded as in a run) driven by simulated workers, many to a process, that answer each job after
+the time its requests would take on a real worker.
+
+    .venv/bin/python benchmarks/scale.py [--json FILE]     # about 6 minutes on 2 cores
+
+First it measures what a request takes on a worker, in this process, on the real trial loop: the
+episodes of Hopper-v5 CMA-ES candidates (popsize 16, a linear policy, the first iterations) and
+Hopper-v5 PPO collection slots (the default 2 slots of 1,024 steps). Then, for each distribution
+and worker count, simulated workers (PROCESSES processes, one Zenoh session per SESSION_WORKERS
+workers) each run one job at a time: a job of k requests is answered after the sum of k draws
+from the distribution, with k pings (the empty request) as its results. The coordinator keeps
+every worker `per_worker` jobs deep from an endless supply of requests, batched two ways:
+- "50 ms": jobs of JOB_TARGET_S whatever the number of workers (what choreograph did before);
+- "adaptive": orchestrator/batching.py's rule, jobs that grow with the workers.
+Over a WINDOW_S window it records the jobs/s the coordinator sustained, its CPU per job (this
+process: scheduler, Zenoh's threads, encoding and decoding), and the utilization real workers
+would get (the simulated work done over workers x window). The coordinator's share is 1 - that:
+the part of the workers' time spent waiting on it. Target: under 5% at 1,000 workers.
+"""
+
+from workers.threads import pin_single_thread
+
+pin_single_thread()
+
+import heapq  # noqa: E402
+import importlib.metadata  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import random  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import yaml  # noqa: E402
+import zenoh  # noqa: E402
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
+
+from orchestrator import batching, sweep  # noqa: E402
+from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
+from orchestrator.scheduler import Scheduler  # noqa: E402
+from orchestrator.trials import Trial  # noqa: E402
+from workers.contract import keys, wire  # noqa: E402
+from workers.contract.kinds import Ping, Pong  # noqa: E402
+from workers.contract.policies import LinearPolicy  # noqa: E402
+from workers.handlers import JobRunner  # noqa: E402
+
+WORKERS = [10, 100, 300, 1000]
+PROCESSES, SESSION_WORKERS = 4, 50
+WINDOW_S, WARMUP_S = 12.0, 3.0
+SHARE_TARGET = 0.05
+NS = keys.DEFAULT_NAMESPACE
+SWEEPS = {
+    "Hopper CMA-ES": {"algorithm": "cma_es", "budget": {"iterations": 6}, "params": {"popsize": 16}},
+    "Hopper PPO collection": {"algorithm": "ppo", "budget": {"iterations": 3}},
+}
+
+
+def request_seconds(config: dict) -> list[float]:
+    """A request's seconds on a worker, from the trial loop's own jobs run here one request per job."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "sweep.yaml"
+        path.write_text(yaml.safe_dump({"name": "scale", "task": "Hopper-v5", "seeds": [0], **config}))
+        trial = Trial(sweep.load(path).trials[0], 0)
+    runner, seconds = JobRunner("scale"), []
+    while trial.active:
+        for job in trial.next_jobs(workers=10**6):  # one request per job
+            ok, reply = runner.handle(wire.encode(job))
+            assert ok, reply
+            decoded = wire.decode(reply, wire.Reply, job.kind)
+            seconds.append(decoded.seconds / len(decoded.results))
+            trial.take(job.job_id, decoded)
+        trial.finish_iteration()
+    return seconds
+
+
+# -- simulated workers (each process: `scale.py --simulate ENDPOINT FIRST COUNT SEED FILE`) ---------
+
+
+def simulate(endpoint: str, first: int, count: int, seed: int, distribution: Path) -> None:
+    draws = json.loads(distribution.read_text())
+    rng = random.Random(seed)
+    due: list[tuple[float, int, zenoh.Query, bytes]] = []  # (when, order, query, reply)
+    free_at: dict[str, float] = {}
+    lock = threading.Condition()
+    order = iter(range(10**12))
+    sessions, held = [], []
+
+    def on_query(worker_id: str, query: zenoh.Query) -> None:
+        job_id = _job_id(query.payload.to_bytes() if query.payload is not None else b"")
+        rows = int(job_id.rsplit("/", 1)[1])
+        work = sum(rng.choice(draws) for _ in range(rows))
+        now = time.monotonic()
+        done = max(now, free_at[worker_id]) + work  # one job at a time, as a worker runs them
+        free_at[worker_id] = done
+        reply = wire.encode(wire.Reply(job_id=job_id, worker=worker_id, seconds=work, results=(Pong(),) * rows))
+        with lock:
+            heapq.heappush(due, (done, next(order), query, reply))
+            lock.notify()
+
+    for start in range(first, first + count, SESSION_WORKERS):
+        session = zenoh.open(keys.config("client", connect=[endpoint]))
+        sessions.append(session)
+        for index in range(start, min(start + SESSION_WORKERS, first + count)):
+            worker_id = f"sim{index}-{session.zid()}"
+            free_at[worker_id] = 0.0
+            handler = zenoh.handlers.Callback(lambda q, w=worker_id: on_query(w, q), indirect=False)
+            held.append(session.declare_queryable(keys.job_key(NS, worker_id), handler))
+            held.append(session.liveliness().declare_token(keys.worker_token(NS, worker_id)))
+    while True:
+        with lock:
+            while not due or due[0][0] > time.monotonic():
+                lock.wait(None if not due else max(due[0][0] - time.monotonic(), 0.0))
+            _, _, query, reply = heapq.heappop(due)
+        query.reply(query.key_expr, reply)
+        query.drop()
+
+
+def _job_id(payload: bytes) -> str:
+    """The job id, read from the header alone: the simulation answers without decoding jobs."""
+    header_len = int.from_bytes(payload[6:10], "little")
+    return json.loads(payload[10 : 10 + header_len])["envelope"]["job_id"]
+
+
+# -- the coordinator --------------------------------------------------------------------------------
+
+
+def drive(workers: int, per_request_s: float, adaptive: bool, distribution: Path) -> dict[str, float]:
+    job_s = batching.job_seconds(workers) if adaptive else batching.JOB_TARGET_S
+    rows = max(1, min(round(job_s / per_request_s), wire.MAX_ROWS))
+    endpoint = _free_loopback_endpoint()
+    session = keys.open_session(keys.config("peer", listen=[endpoint]), "the benchmark's coordinator")
+    share = math.ceil(workers / PROCESSES)
+    procs = [
+        subprocess.Popen(
+            [sys.executable, __file__, "--simulate", endpoint, str(first), str(min(share, workers - first))]
+            + [str(first), str(distribution)]
+        )
+        for first in range(0, workers, share)
+    ]
+    try:
+        scheduler = Scheduler(session, job_timeout_s=600.0)
+        deadline = time.monotonic() + 60
+        while scheduler.workers < workers and time.monotonic() < deadline:
+            scheduler.wait(0.2)
+        assert scheduler.workers == workers, f"{scheduler.workers} of {workers} simulated workers joined"
+        sent = 0
+
+        def top_up() -> None:
+            nonlocal sent
+            while scheduler.queued < workers:
+                job = wire.Job(
+                    job_id=f"s/{sent}/{rows}",
+                    task="InvertedPendulum-v5",
+                    policy=LinearPolicy(),
+                    requests=(Ping(),) * rows,
+                )
+                scheduler.submit(job, (sent,))
+                sent += 1
+
+        # Each completed job's work is the stretch [end - seconds, end] of its worker's time (a
+        # worker runs its jobs one after another); what of it falls in the window counts, and jobs
+        # are collected until those that started in the window have all ended.
+        started = time.monotonic()
+        window = (started + WARMUP_S, started + WARMUP_S + max(WINDOW_S, 6 * job_s))
+        work, jobs, cpu, cpu_total = 0.0, 0, 0.0, 0.0
+        while True:
+            top_up()
+            done = scheduler.wait(0.05)
+            now = time.monotonic()
+            if cpu == 0.0 and now >= window[0]:
+                cpu = time.process_time()
+            for completion in done:
+                assert completion.reply is not None, completion.error
+                work += max(0.0, min(now, window[1]) - max(now - completion.reply.seconds, window[0]))
+                jobs += window[0] <= now < window[1]
+            if now >= window[1] and not cpu_total:
+                cpu_total = time.process_time() - cpu
+            if now >= window[1] + 3 * job_s + 1.0:
+                break
+        wall = window[1] - window[0]
+        return {"rows": rows, "job_s": rows * per_request_s, "jobs_per_s": jobs / wall,
+                "cpu_per_job_ms": 1e3 * cpu_total / max(jobs, 1), "coordinator_cpu": cpu_total / wall,
+                "utilization": work / (workers * wall)}  # fmt: skip
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait()
+        session.close()
+
+
+def main() -> None:
+    args = arguments(__doc__)
+    figures = Figures(describe({"eclipse-zenoh": importlib.metadata.version("eclipse-zenoh")}))
+    with tempfile.TemporaryDirectory() as scratch:
+        for name, config in SWEEPS.items():
+            seconds = request_seconds(config)
+            distribution = Path(scratch) / "seconds.json"
+            distribution.write_text(json.dumps(seconds))
+            mean = statistics.fmean(seconds)
+            print(f"\n{name}: {len(seconds)} requests, mean {1e3 * mean:.1f} ms, median "
+                  f"{1e3 * statistics.median(seconds):.1f} ms, max {1e3 * max(seconds):.1f} ms")  # fmt: skip
+            print(f"{'workers':>8}{'batching':>10}{'requests/job':>14}{'job':>9}{'jobs/s':>9}"
+                  f"{'CPU/job':>10}{'coord. CPU':>12}{'utilization':>13}")  # fmt: skip
+            for workers in WORKERS:
+                for adaptive in (False, True):
+                    r = drive(workers, mean, adaptive, distribution)
+                    label = "adaptive" if adaptive else "50 ms"
+                    print(
+                        f"{workers:>8}{label:>10}{r['rows']:>14}{r['job_s']:>8.2f}s{r['jobs_per_s']:>9,.0f}"
+                        f"{r['cpu_per_job_ms']:>7.2f} ms{r['coordinator_cpu']:>12.2f}{r['utilization']:>13.3f}"
+                    )
+                    metric = f"{name}, {workers} workers, {label}"
+                    target = 1 - SHARE_TARGET if adaptive and workers == WORKERS[-1] else None
+                    figures.add(f"{metric}: utilization", r["utilization"], "fraction", target)
+                    figures.add(f"{metric}: jobs/s", r["jobs_per_s"], "jobs/s")
+                    figures.add(f"{metric}: coordinator CPU per job", r["cpu_per_job_ms"], "ms")
+    figures.write(args.json)
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["--simulate"]:
+        endpoint, first, count, seed, distribution = sys.argv[2:7]
+        simulate(endpoint, int(first), int(count), int(seed), Path(distribution))
+    else:
+        main()
