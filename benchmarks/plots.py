@@ -33,14 +33,16 @@ def scale(figures: dict, out: Path) -> None:
             series.setdefault(key, {})[int(match["workers"])] = figure["value"]
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
     for (name, batching, what), points in sorted(series.items()):
-        axis = {"utilization": left, "coordinator CPU per job": right}.get(what)
-        if axis is not None:
-            workers = sorted(points)
-            style = "-o" if batching == "adaptive" else "--s"
-            axis.plot(workers, [points[n] for n in workers], style, label=f"{name}, {batching}")
+        if what != "utilization":
+            continue
+        workers = sorted(points)
+        style = "-o" if batching == "adaptive" else "--s"
+        left.plot(workers, [points[n] for n in workers], style, label=f"{name}, {batching}")
+        per_job, rate = series[name, batching, "coordinator CPU per job"], series[name, batching, "jobs/s"]
+        right.plot(workers, [per_job[n] * rate[n] / 1e3 for n in workers], style, label=f"{name}, {batching}")
     left.axhline(0.95, color="grey", linewidth=0.8, linestyle=":")
     left.set(xscale="log", xlabel="simulated workers", ylabel="utilization workers would get", ylim=(0, 1.05))
-    right.set(xscale="log", xlabel="simulated workers", ylabel="coordinator CPU per job (ms)")
+    right.set(xscale="log", xlabel="simulated workers", ylabel="coordinator CPU (cores)", ylim=(0, None))
     left.legend(fontsize=8)
     fig.suptitle(figures["machine"]["value"].split(";")[0], fontsize=9)
     fig.tight_layout()
@@ -67,6 +69,8 @@ def soak(figures: dict, out: Path) -> None:
     for metric, figure in figures.items():
         if match := SOAK.match(metric):
             series.setdefault(match["who"], {})[int(match["jobs"])] = figure["value"]
+            for peer, value in figure["peers"].items():
+                series.setdefault(f"{match['who']}: {peer}", {})[int(match["jobs"])] = value
     fig, axis = plt.subplots(figsize=(7, 3.5))
     for who, points in series.items():
         jobs = sorted(points)

@@ -11,6 +11,7 @@ import argparse
 import json
 import os
 import platform
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -24,10 +25,12 @@ def describe(libraries: dict[str, str]) -> str:
     )
 
 
-def arguments(doc: str | None) -> argparse.Namespace:
-    """The command line every benchmark takes."""
+def arguments(doc: str | None, extra: Callable[[argparse.ArgumentParser], None] | None = None) -> argparse.Namespace:
+    """The command line every benchmark takes; `extra` adds a benchmark's own options to it."""
     parser = argparse.ArgumentParser(description=(doc or "").split("\n\n")[0])
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the figures to FILE as JSON")
+    if extra is not None:
+        extra(parser)
     return parser.parse_args()
 
 

@@ -143,7 +143,7 @@ def drive(workers: int, per_request_s: float, adaptive: bool, distribution: Path
         for first in range(0, workers, share)
     ]
     try:
-        scheduler = Scheduler(session, job_timeout_s=600.0)
+        scheduler = Scheduler(session)
         deadline = time.monotonic() + 60
         while scheduler.workers < workers and time.monotonic() < deadline:
             scheduler.wait(0.2)

@@ -48,6 +48,11 @@ from workers.contract.environment import Environment, Probe
 from workers.handlers import JobRunner
 
 DROP_PAUSE_S = 1.0
+# Long enough for any job batching makes (seconds), short enough that a worker which hangs but
+# keeps its lease gives its jobs back within minutes. Zenoh also keeps each get's state (~0.85 KB)
+# until its timeout runs out, answered or not (benchmarks/soak.py): the coordinator holds about
+# jobs/s x this x 0.85 KB, 4 MB at 2 workers' 40 jobs/s, 41 MB at the 400/s batching allows.
+JOB_TIMEOUT_S = 120.0
 PROBE_TIMEOUT_S = 300.0  # a worker builds each task once to fingerprint it
 
 
@@ -104,7 +109,7 @@ class Scheduler:
         namespace: str = keys.DEFAULT_NAMESPACE,
         admission: Admission | None = None,
         per_worker: int = 2,
-        job_timeout_s: float = 600.0,
+        job_timeout_s: float = JOB_TIMEOUT_S,
         max_attempts: int = 5,
     ):
         self._session = zsession
