@@ -154,9 +154,11 @@ class Ppo:
             loss_critic_type="l2",
             normalize_advantage=True,
             functional=False,  # plain modules: no per-call parameter swapping, same maths
+            log_explained_variance=False,  # per minibatch, and unused: explained_variance follows the update
         )
         self.gae = GAE(gamma=params.gamma, lmbda=params.gae_lambda, value_network=self.critic, average_gae=False)
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=params.lr, eps=1e-5, foreach=True)
+        self._parameters = list(self.loss.parameters())  # the same tensors for good: loading copies into them
 
         self.obs_norm = ObsNormalizer(obs_dim)
         self.return_norm = ObsNormalizer(1)  # std of the discounted return, for reward scaling
@@ -262,18 +264,22 @@ class Ppo:
             for group in self.optimizer.param_groups:
                 group["lr"] = p.lr * max(0.0, 1.0 - self.iteration / self.max_iterations)
         keys = ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction")
-        stats: dict[str, list[float]] = {key: [] for key in keys}
+        logged: dict[str, list[torch.Tensor]] = {key: [] for key in keys}
+        read = self.loss.tensor_keys  # minibatches carry only what the loss reads: less to gather
+        data = flat.select("observation", read.action, read.sample_log_prob, read.advantage, read.value_target)
         for _ in range(p.epochs):
             order = torch.randperm(len(flat), generator=self.torch_rng)
             for start in range(0, len(flat) - p.minibatch_size + 1, p.minibatch_size):
-                losses = self.loss(flat[order[start : start + p.minibatch_size]])
+                losses = self.loss(data[order[start : start + p.minibatch_size]])
                 total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
                 self.optimizer.zero_grad()
                 total.backward()
-                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), p.max_grad_norm, foreach=True)
+                torch.nn.utils.clip_grad_norm_(self._parameters, p.max_grad_norm, foreach=True)
                 self.optimizer.step()
-                for key in stats:
-                    stats[key].append(float(losses[key].detach()))
+                for key in keys:
+                    logged[key].append(losses[key].detach())
+        # float32 -> float64 is exact: the floats float(tensor) gives, without a sync per step
+        stats = {key: torch.stack(values).double().numpy() for key, values in logged.items()}
         with torch.no_grad():
             values = self.critic(flat.select("observation").clone())["state_value"].squeeze(-1)
             targets = flat["value_target"].squeeze(-1)

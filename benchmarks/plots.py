@@ -1,5 +1,6 @@
-"""docs/performance.md's plots, drawn from the figures the benchmarks wrote with `--json` (`make
-bench` writes them to benchmarks/results/); a benchmark whose file is missing is left out.
+"""docs/performance.md's plots and its table of every figure (docs/performance-figures.md), from
+the figures the benchmarks wrote with `--json` (`make bench` writes them to benchmarks/results/);
+a benchmark whose file is missing is left out.
 
     .venv/bin/python benchmarks/plots.py benchmarks/results docs
 """
@@ -82,8 +83,35 @@ def soak(figures: dict, out: Path) -> None:
     plt.close(fig)
 
 
+def _number(value: float) -> str:
+    return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.1f}" if abs(value) >= 10 else f"{value:.3f}"
+
+
+def table(results: Path, out: Path) -> None:
+    """Every figure of every benchmark, with its target and its peers, as the benchmarks wrote them."""
+    lines = [
+        "# Every benchmark figure",
+        "",
+        f"Written by `benchmarks/plots.py {results} {out}` from the benchmarks' `--json` files (do not edit",
+        "by hand); what each figure means is in benchmarks/README.md and docs/performance.md.",
+    ]
+    for path in sorted(results.glob("*.json")):
+        figures = json.loads(path.read_text())
+        lines += ["", f"## {path.stem}", "", f"Machine: {figures['machine']['value']}", ""]
+        lines += ["| figure | value | target | peers |", "|---|---|---|---|"]
+        for metric, figure in figures.items():
+            if metric == "machine" or SOAK.match(metric):
+                continue  # the soak's samples are its plot
+            target = figure.get("target")
+            aim = "" if target is None else f"{_number(target)}"
+            peers = ", ".join(f"{name} {_number(value)}" for name, value in figure.get("peers", {}).items())
+            lines.append(f"| {metric} | {_number(figure['value'])} {figure['unit']} | {aim} | {peers} |")
+    (out / "performance-figures.md").write_text("\n".join(lines) + "\n")
+
+
 def main() -> None:
     results, out = Path(sys.argv[1]), Path(sys.argv[2])
+    table(results, out)
     for name, plot in (("scale", scale), ("dispatch_rtt", dispatch), ("soak", soak)):
         figures = _figures(results, name)
         if figures is None:

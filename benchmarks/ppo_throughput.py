@@ -1,8 +1,10 @@
-"""PPO throughput on Hopper-v5, frames/s including updates: choreograph vs torchrl's own loop.
+"""PPO throughput on Hopper-v5, frames/s including updates: choreograph vs torchrl's own loop and
+CleanRL's ppo_continuous_action.py, all three in the same invocation.
 
-    .venv/bin/python benchmarks/ppo_throughput.py     # about 2.5 minutes on 2 cores
+    .venv/bin/python benchmarks/ppo_throughput.py [--json FILE]     # about 5 minutes on 2 cores
 
-(a) `choreograph run --workers 2`, one seed, MLP 64x64, frames_per_batch 2048, minibatch 64,
+(a) `choreograph run --workers 2` (this checkout's code: `python -m orchestrator.cli` with the
+    checkout first on PYTHONPATH), one seed, MLP 64x64, frames_per_batch 2048, minibatch 64,
     10 epochs. Frames/s over the window from the first to the last metrics.jsonl row (wall_time;
     frames = env_steps difference), so start-up and the first iteration (first collection, first
     update) are left out; "whole" is env_steps / the last row's elapsed_s (from the trial's start).
@@ -10,23 +12,36 @@
     ProbabilisticActor (TanhNormal), ValueOperator, GAE, ClipPPOLoss and Adam, in this process with
     one torch thread. "window" is timed like (a): from the end of the first update to the end of
     the last; "whole" from the collector's first step.
+(c) CleanRL's ppo_continuous_action.py (cleanrl 1.2.0, MIT), fetched with `pip download --no-deps`
+    into a temporary folder (never into the repo), unpacked from the wheel or sdist, adapted there to
+    gymnasium 1.x (every change printed as a diff) and run from there as a subprocess on the CPU with
+    one torch thread: 1 env x 2048 steps per batch, 32 minibatches (of 64), 10 epochs, the same
+    number of batches; everything else its defaults. "window" is timed like (a): the parent stamps
+    each "SPS:" line it reads (the script prints one at the end of every iteration, unbuffered), and
+    the window runs from the first stamp to the last; "whole" is the script's own last SPS figure
+    (global_step over the time since its start_time, after the envs are made). Where the file cannot
+    be had (no network, no such release), the script says so and prints only the torchrl ratio.
 """
 
 import os
 
 _CLI_ENV = dict(os.environ)  # the CLI runs as a user would start it, not with this process's settings
 
+import difflib  # noqa: E402
+import importlib.util  # noqa: E402
 import json  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tarfile  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+import zipfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
 import torchrl  # noqa: E402
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 from tensordict.nn import TensorDictModule  # noqa: E402
 from tensordict.nn.distributions import AddStateIndependentNormalScale  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
@@ -43,9 +58,88 @@ BATCHES = 8
 FRAMES = BATCHES * FRAMES_PER_BATCH
 WORKERS = 2
 REPEATS = 3
+TARGET_TORCHRL, TARGET_CLEANRL = 4.0, 1.6  # (a)/(b), (a)/(c)
+ROOT = Path(__file__).resolve().parents[1]  # this checkout: the CLI imports its code, not an installed copy
 # Reference figures from shared/knowledge/anchors.md, not measured here (Hopper-v5, one thread).
-CLEANRL = (1050, 1200)
+CLEANRL_ANCHOR = (1050, 1200)
 TORCHRL_SOTA = (420, 470)
+CLEANRL_RELEASE, CLEANRL_FILE = "1.2.0", "cleanrl/ppo_continuous_action.py"
+# ppo_continuous_action.py's own options, set to the settings of (a) and (b); the rest are its defaults.
+CLEANRL_ARGS = {
+    "--env-id": TASK,
+    "--total-timesteps": FRAMES,
+    "--num-envs": 1,
+    "--num-steps": FRAMES_PER_BATCH,
+    "--num-minibatches": FRAMES_PER_BATCH // MINIBATCH,
+    "--update-epochs": EPOCHS,
+    "--cuda": "False",
+    "--track": "False",
+    "--capture-video": "False",
+}
+_NO_TENSORBOARD = """\
+class SummaryWriter:  # benchmark: tensorboard is not installed; log nothing (a little less work than CleanRL does)
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def add_text(self, *args, **kwargs):
+        pass
+
+    def add_scalar(self, *args, **kwargs):
+        pass
+
+    def close(self):
+        pass
+"""
+# (why, CleanRL's text, what replaces it, whether it applies here). Each must match exactly once.
+CLEANRL_ADAPTATIONS = [
+    (
+        "gymnasium 1.x: TransformObservation takes the observation space (unchanged by a clip)",
+        "env = gym.wrappers.TransformObservation(env, lambda obs: np.clip(obs, -10, 10))",
+        "env = gym.wrappers.TransformObservation(env, lambda obs: np.clip(obs, -10, 10), env.observation_space)",
+        True,
+    ),
+    (
+        "gymnasium 1.x: vector envs autoreset on the NEXT step by default (one junk step per episode); "
+        "gymnasium 0.28/0.29, which CleanRL 1.2.0 was written for, reset in the SAME step",
+        "for i in range(args.num_envs)]\n    )",
+        "for i in range(args.num_envs)],\n        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,\n    )",
+        True,
+    ),
+    (
+        "gymnasium 1.x: infos['final_info'] is one dict of arrays with '_episode' marking the envs that ended, "
+        "not a list of per-env dicts",
+        """\
+            for info in infos["final_info"]:
+                # Skip the envs that are not done
+                if info is None:
+                    continue
+                print(f"global_step={global_step}, episodic_return={info['episode']['r']}")
+                writer.add_scalar("charts/episodic_return", info["episode"]["r"], global_step)
+                writer.add_scalar("charts/episodic_length", info["episode"]["l"], global_step)
+""",
+        """\
+            final = infos["final_info"]
+            for i in np.flatnonzero(final["_episode"]):
+                print(f"global_step={global_step}, episodic_return={final['episode']['r'][i]}")
+                writer.add_scalar("charts/episodic_return", final["episode"]["r"][i], global_step)
+                writer.add_scalar("charts/episodic_length", final["episode"]["l"][i], global_step)
+""",
+        True,
+    ),
+    (
+        "tensorboard is not installed here (torch.utils.tensorboard needs it): a no-op SummaryWriter",
+        "from torch.utils.tensorboard import SummaryWriter\n",
+        _NO_TENSORBOARD,
+        importlib.util.find_spec("tensorboard") is None,
+    ),
+    (
+        "distutils is gone from this Python (3.12+): strtobool inlined",
+        "from distutils.util import strtobool\n",
+        "def strtobool(value):  # benchmark: distutils.util.strtobool\n"
+        "    return {'y': 1, 'yes': 1, 't': 1, 'true': 1, 'on': 1, '1': 1}.get(value.lower(), 0)\n",
+        importlib.util.find_spec("distutils") is None,
+    ),
+]
 
 SWEEP = f"""\
 name: ppo-throughput
@@ -59,9 +153,14 @@ params: {{frames_per_batch: {FRAMES_PER_BATCH}, minibatch_size: {MINIBATCH}, epo
 
 
 def choreograph(sweep: Path, run_dir: Path) -> dict:
-    command = [str(Path(sys.executable).with_name("choreograph")), "run", str(sweep), "--workers", str(WORKERS)]
+    command = [sys.executable, "-m", "orchestrator.cli", "run", str(sweep), "--workers", str(WORKERS)]
+    path = os.pathsep.join([str(ROOT), *filter(None, [_CLI_ENV.get("PYTHONPATH")])])
     proc = subprocess.run(
-        [*command, "--run-dir", str(run_dir)], env=_CLI_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        [*command, "--run-dir", str(run_dir)],
+        env=_CLI_ENV | {"PYTHONPATH": path},  # workers inherit it
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     if proc.returncode != 0:
         log = run_dir / "workers.log"  # gone with the temporary directory once this exits
@@ -137,22 +236,112 @@ def torchrl_ppo(seed: int) -> dict:
     }
 
 
+def cleanrl_script(scratch: Path) -> tuple[Path | None, str]:
+    """CleanRL's ppo_continuous_action.py, adapted in `scratch` (printed as a diff); (None, why) where
+    it cannot be had."""
+    download = scratch / "download"
+    # cleanrl 1.2.0 declares Requires-Python <3.11; only one file is read from it, its package is never installed.
+    command = [sys.executable, "-m", "pip", "download", "--no-deps", "--ignore-requires-python", "--quiet"]
+    command += ["--disable-pip-version-check", f"cleanrl=={CLEANRL_RELEASE}", "-d", str(download)]
+    try:
+        proc = subprocess.run(command, capture_output=True, text=True, timeout=180)
+    except subprocess.TimeoutExpired:
+        return None, "`pip download` did not finish in 180 s"
+    if proc.returncode != 0:
+        lines = (proc.stderr or proc.stdout).strip().splitlines()
+        return None, f"`pip download` failed ({proc.returncode}): {lines[-1] if lines else 'no output'}"
+    original, archive = None, None
+    for archive in sorted(download.iterdir()):
+        if archive.suffix == ".whl":
+            with zipfile.ZipFile(archive) as wheel:
+                if CLEANRL_FILE in wheel.namelist():
+                    original = wheel.read(CLEANRL_FILE).decode()
+        elif archive.name.endswith((".tar.gz", ".tgz")):
+            with tarfile.open(archive) as sdist:
+                member = next((m for m in sdist.getmembers() if m.name.endswith(f"/{CLEANRL_FILE}")), None)
+                if member is not None and (extracted := sdist.extractfile(member)) is not None:
+                    original = extracted.read().decode()
+        if original is not None:
+            break
+    if original is None or archive is None:
+        return None, f"no {CLEANRL_FILE} in {sorted(a.name for a in download.iterdir())}"
+    adapted, applied = original, []
+    for why, old, new, applies in CLEANRL_ADAPTATIONS:
+        if not applies:
+            continue
+        if adapted.count(old) != 1:
+            return None, f"its text no longer matches an adaptation ({why})"
+        adapted = adapted.replace(old, new)
+        applied.append(why)
+    script = scratch / Path(CLEANRL_FILE).name
+    script.write_text(adapted)
+    print(f"(c) {CLEANRL_FILE} from {archive.name}, adapted in {scratch} (not installed; never in the repo):")
+    for n, why in enumerate(applied, 1):
+        print(f"  {n}. {why}")
+    diff = difflib.unified_diff(
+        original.splitlines(keepends=True),
+        adapted.splitlines(keepends=True),
+        f"{archive.name}/{CLEANRL_FILE}",
+        str(script),
+        n=1,
+    )
+    print("".join(diff), end="")
+    return script, archive.name
+
+
+def cleanrl_ppo(script: Path, seed: int) -> dict:
+    options = [str(x) for pair in CLEANRL_ARGS.items() for x in pair]
+    command = [sys.executable, "-u", str(script), "--seed", str(seed), *options]
+    threads = {var: "1" for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}  # 1 torch thread
+    env = _CLI_ENV | threads | {"CUDA_VISIBLE_DEVICES": "", "PYTHONWARNINGS": "ignore::DeprecationWarning"}
+    stamps: list[float] = []
+    sps: list[int] = []
+    tail: list[str] = []
+    with subprocess.Popen(
+        command, cwd=script.parent, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+    ) as proc:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            now = time.perf_counter()  # the end of an iteration, give or take a pipe's latency
+            if line.startswith("SPS:"):
+                stamps.append(now)
+                sps.append(int(line.split()[1]))
+            tail = [*tail[-40:], line]
+    if proc.returncode != 0 or len(stamps) != BATCHES:
+        sys.exit(f"CleanRL's script failed ({proc.returncode}, {len(stamps)} iterations):\n{''.join(tail)}")
+    return {
+        "frames": len(stamps) * FRAMES_PER_BATCH,
+        "window": (len(stamps) - 1) * FRAMES_PER_BATCH / (stamps[-1] - stamps[0]),
+        "whole": sps[-1],
+    }
+
+
 def main() -> None:
+    args = arguments(__doc__)
     began = time.perf_counter()
     torch.set_num_threads(1)
-    print(f"machine: {describe({'torch': torch.__version__, 'torchrl': torchrl.__version__})}")
-    runs, bares = [], []
+    import gymnasium
+
+    versions = {"torch": torch.__version__, "torchrl": torchrl.__version__, "gymnasium": gymnasium.__version__}
+    figures = Figures(describe(versions))
+    runs: list[dict] = []
+    bares: list[dict] = []
+    cleans: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="ppo-throughput-") as tmp:
+        script, source = cleanrl_script(Path(tmp) / "cleanrl")
+        if script is None:
+            print(f"(c) CleanRL: {source}; so no CleanRL figures, only the torchrl ratio")
         sweep = Path(tmp) / "sweep.yaml"
         sweep.write_text(SWEEP)
         for repeat in range(REPEATS):
-            # Alternate the order so drifting load hits both alike.
-            if repeat % 2 == 0:
-                runs.append(choreograph(sweep, Path(tmp) / f"run{repeat}"))
-                bares.append(torchrl_ppo(repeat))
-            else:
-                bares.append(torchrl_ppo(repeat))
-                runs.append(choreograph(sweep, Path(tmp) / f"run{repeat}"))
+            sides = [
+                lambda r=repeat: runs.append(choreograph(sweep, Path(tmp) / f"run{r}")),
+                lambda r=repeat: bares.append(torchrl_ppo(r)),
+                *([lambda r=repeat: cleans.append(cleanrl_ppo(script, r))] if script is not None else []),
+            ]
+            # Alternate the order so drifting load hits all alike.
+            for side in sides if repeat % 2 == 0 else sides[::-1]:
+                side()
 
     columns = {
         "(a) window": ([r["window"] for r in runs], ",.0f"),
@@ -164,9 +353,17 @@ def main() -> None:
         "(b) upd s": ([b["update_s"] for b in bares], ".2f"),
         "(a)/(b)": ([r["window"] / b["window"] for r, b in zip(runs, bares)], ".2f"),
     }
+    if cleans:
+        columns |= {
+            "(c) window": ([c["window"] for c in cleans], ",.0f"),
+            "(c) whole": ([c["whole"] for c in cleans], ",.0f"),
+            "(a)/(c)": ([r["window"] / c["window"] for r, c in zip(runs, cleans)], ".2f"),
+        }
+    done = f"(a) {runs[0]['frames']:,}, (b) {bares[0]['frames']:,}"
+    done += f", (c) {cleans[0]['frames']:,}" if cleans else ""
     print(
         f"\n{TASK}, MLP {HIDDEN}, frames_per_batch {FRAMES_PER_BATCH}, minibatch {MINIBATCH}, epochs {EPOCHS}, "
-        f"{FRAMES:,} frames per run ((a) {runs[0]['frames']:,}, (b) {bares[0]['frames']:,}); frames/s incl. updates"
+        f"{FRAMES:,} frames per run ({done}); frames/s incl. updates"
     )
     print("  ".join(f"{h:>11}" for h in ["repeat", *columns]))
     for i in range(REPEATS):
@@ -179,16 +376,49 @@ def main() -> None:
         "\n  (b) torchrl Collector loop in this process, 1 torch thread; window timed like (a);"
         "\n      coll s / upd s: median per batch, first batch left out"
     )
+    if cleans:
+        print(
+            f"  (c) CleanRL ppo_continuous_action.py ({source}, adapted), a subprocess with 1 torch thread;"
+            "\n      window: first to last of its per-iteration SPS lines, as they arrive; whole: its own last SPS"
+        )
 
     a = medians["(a) window"]
-    print(f"\nmeasured: (a)/(b) (median of the repeats' window ratios) {medians['(a)/(b)']:.2f}   target >= 3")
-    print("reference figures NOT measured by this script (shared/knowledge/anchors.md, Hopper-v5, one thread):")
-    for name, (low, high), target in (("torchrl sota PPO", TORCHRL_SOTA, 3.0), ("CleanRL PPO", CLEANRL, 1.5)):
+    print(
+        f"\nmeasured: (a)/(b) (median of the repeats' window ratios) {medians['(a)/(b)']:.2f}   "
+        f"target >= {TARGET_TORCHRL}"
+    )
+    if cleans:
         print(
-            f"  {name:<17} {f'{low:,}-{high:,}':>11} frames/s   (a)/it {a / high:.2f}-{a / low:.2f}   "
-            f"target >= {target}x, i.e. (a) >= {target * high:,.0f} frames/s"
+            f"measured: (a)/(c) (median of the repeats' window ratios) {medians['(a)/(c)']:.2f}   "
+            f"target >= {TARGET_CLEANRL}"
         )
+        print(
+            f"  (c)'s whole loop {medians['(c) whole']:,.0f} steps/s beside CleanRL's figure in "
+            f"shared/knowledge/anchors.md: {CLEANRL_ANCHOR[0]:,}-{CLEANRL_ANCHOR[1]:,}"
+        )
+    else:
+        print(f"not measured: (a)/(c), CleanRL ({source})")
+    low, high = TORCHRL_SOTA
+    print(
+        f"reference, NOT measured here: torchrl's sota PPO {low:,}-{high:,} frames/s (shared/knowledge/anchors.md), "
+        f"(a)/it {a / high:.2f}-{a / low:.2f}"
+    )
+
+    peers = {"torchrl Collector loop": medians["(b) window"]}
+    whole_peers = {"torchrl Collector loop": medians["(b) whole"]}
+    if cleans:
+        peers["CleanRL ppo_continuous_action"] = medians["(c) window"]
+        whole_peers["CleanRL ppo_continuous_action"] = medians["(c) whole"]
+    figures.add("choreograph PPO window", a, "frames/s", None, peers)
+    figures.add("choreograph PPO whole", medians["(a) whole"], "frames/s", None, whole_peers)
+    figures.add("choreograph update_fps", medians["(a) upd fps"], "frames/s")
+    figures.add("torchrl collect per batch", medians["(b) coll s"], "s")
+    figures.add("torchrl update per batch", medians["(b) upd s"], "s")
+    figures.add("choreograph / torchrl Collector loop", medians["(a)/(b)"], "ratio", TARGET_TORCHRL)
+    if cleans:
+        figures.add("choreograph / CleanRL ppo_continuous_action", medians["(a)/(c)"], "ratio", TARGET_CLEANRL)
     print(f"total time {time.perf_counter() - began:.0f} s")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":
