@@ -1,13 +1,17 @@
 """CMA-ES throughput on Hopper-v5: how much of two cores a real run uses, and what the rollout loop
 costs over raw MuJoCo physics. Prints both ratios (medians of alternated repeats) in one go.
 
-    .venv/bin/python benchmarks/cma_throughput.py     # or: make bench   (about 4 minutes on 2 cores)
+    .venv/bin/python benchmarks/cma_throughput.py [--json FILE]    # or: make bench   (about 6 minutes on 2 cores)
 
 1. utilization = run env-steps/s / (2 x bare env-steps/s)
-   run:  `choreograph run --workers 2` on a 4-seed sweep; env steps from summary.json over the
+   run:  `choreograph run --workers 2` (as `python -m orchestrator.cli`, so the code beside this
+         script runs) on a 4-seed sweep; env steps from summary.json over the
          window from the coordinator's "(2 connected)" line to the last metrics.jsonl row, so
          neither coordinator nor worker start-up counts (without that line: from the trials' start).
    bare: the same CmaEs for the same seeds and budget, ask -> evaluate -> tell in this process.
+   Beside it, the same bare loop in 2 processes at once: what these cores give two busy processes
+   (machine scaling = their env-steps/s over 2 x bare; 1.0 on cores that share nothing), and the
+   run over that (utilization of what two processes can get here: choreograph's own overhead).
 2. rollout / raw = run_episode env-steps/s / env-steps/s of mj_step(nstep=frame_skip) replaying
    the same actions from the same env.reset(seed) states (checked to end in the same qpos); both
    loops include their resets.
@@ -16,6 +20,9 @@ costs over raw MuJoCo physics. Prints both ratios (medians of alternated repeats
 import os
 
 _CLI_ENV = dict(os.environ)  # the CLI runs as a user would start it, not with this process's settings
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# ... but with the code beside this script, wherever the venv's editable install points.
+_CLI_ENV["PYTHONPATH"] = os.pathsep.join([_ROOT, *filter(None, [os.environ.get("PYTHONPATH")])])
 from workers.threads import pin_single_thread  # noqa: E402
 
 pin_single_thread()  # as a worker does, so the bare loop runs the same code path
@@ -32,7 +39,7 @@ from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from report import describe  # noqa: E402  (benchmarks/report.py, beside this script)
+from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
 from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
@@ -47,6 +54,8 @@ EPISODES = 320  # per seed: a run takes ~20-30 s on 2 cores
 WORKERS = 2
 REPEATS = 3
 RAW_STEPS = 60_000  # env steps of each rollout / raw measurement
+UTILIZATION_TARGET = 0.95
+ROLLOUT_TARGET = 0.85
 CONNECTED = re.compile(r"\((\d+) connected\)")  # the scheduler's line as each worker joins
 
 SWEEP = f"""\
@@ -61,7 +70,8 @@ params: {{popsize: {PARAMS.popsize}, eval_episodes: {PARAMS.eval_episodes}}}
 
 
 def cli_run(sweep: Path, run_dir: Path) -> dict:
-    command = [str(Path(sys.executable).with_name("choreograph")), "run", str(sweep), "--workers", str(WORKERS)]
+    # The CLI of the code beside this script (not whichever `choreograph` the venv installed).
+    command = [sys.executable, "-m", "orchestrator.cli", "run", str(sweep), "--workers", str(WORKERS)]
     proc = subprocess.Popen(
         [*command, "--run-dir", str(run_dir)],
         env=_CLI_ENV,
@@ -92,6 +102,14 @@ def cli_run(sweep: Path, run_dir: Path) -> dict:
         "seconds": max(ends) - begin,
         "startup": float("nan") if ready is None else ready - min(starts),
     }
+
+
+def bare_pair() -> dict:
+    """WORKERS bare loops at once, each in a fresh process (`--bare`)."""
+    command = [sys.executable, __file__, "--bare"]
+    procs = [subprocess.Popen(command, stdout=subprocess.PIPE, text=True) for _ in range(WORKERS)]
+    results = [json.loads(proc.communicate()[0]) for proc in procs]
+    return {"steps": sum(r["steps"] for r in results), "seconds": max(r["seconds"] for r in results)}
 
 
 def bare_loop(task: Task) -> dict:
@@ -174,19 +192,21 @@ def alternate(repeat: int, *measures):
 
 
 def main() -> None:
+    args = arguments(__doc__)
     began = time.perf_counter()
-    print(f"machine: {describe({'mujoco': mujoco.__version__, 'numpy': np.__version__})}")
+    figures = Figures(describe({"mujoco": mujoco.__version__, "numpy": np.__version__}))
     task = Task(TASK)
     info = task.info
-    runs, bares, rollouts, raws = [], [], [], []
+    runs, bares, pairs, rollouts, raws = [], [], [], [], []
     with tempfile.TemporaryDirectory(prefix="cma-throughput-") as tmp:
         sweep = Path(tmp) / "sweep.yaml"
         sweep.write_text(SWEEP)
         for repeat in range(REPEATS):
             run_dir = Path(tmp) / f"run{repeat}"
-            run, bare = alternate(repeat, partial(cli_run, sweep, run_dir), partial(bare_loop, task))
+            run, bare, pair = alternate(repeat, partial(cli_run, sweep, run_dir), partial(bare_loop, task), bare_pair)
             runs.append(run)
             bares.append(bare)
+            pairs.append(pair)
             if repeat == 0:  # a fixed, realistic policy: the first seed's best (the same in every repeat)
                 best = bare["best"]
                 arrays = unflatten(POLICY, info.obs_dim, info.act_dim, best.params)
@@ -199,7 +219,9 @@ def main() -> None:
             raws.append(raw)
     lengths = [len(a) for a in actions]
     raw_steps = sum(lengths)
-    same_work = all(r["steps"] == b["steps"] for r, b in zip(runs, bares))
+    same_work = all(r["steps"] == b["steps"] for r, b in zip(runs, bares)) and all(
+        p["steps"] == WORKERS * sum(b["steps"].values()) for p, b in zip(pairs, bares)
+    )
     same_states = all(rl[1] == lengths for rl in rollouts) and all(
         np.array_equal(np.stack(rw[1]), np.stack(finals)) for rw in raws
     )
@@ -207,6 +229,9 @@ def main() -> None:
     run_rate = [sum(r["steps"].values()) / r["seconds"] for r in runs]
     bare_rate = [sum(b["steps"].values()) / b["seconds"] for b in bares]
     utilization = [r / (WORKERS * b) for r, b in zip(run_rate, bare_rate)]
+    pair_rate = [p["steps"] / p["seconds"] for p in pairs]
+    scaling = [p / (WORKERS * b) for p, b in zip(pair_rate, bare_rate)]
+    overhead = [r / p for r, p in zip(run_rate, pair_rate)]
     rollout_rate = [raw_steps / s for s, _ in rollouts]
     raw_rate = [raw_steps / s for s, _ in raws]
     loop_ratio = [a / b for a, b in zip(rollout_rate, raw_rate)]
@@ -223,17 +248,12 @@ def main() -> None:
     table(
         f"1. utilization: {TASK}, linear, CMA-ES popsize {PARAMS.popsize}, seeds {SEEDS}, {EPISODES} episodes "
         f"each ({total_steps:,} env steps in all; identical in run and bare loop: {'yes' if same_work else 'NO'})",
-        ["repeat", "start-up s", "run s", "run steps/s", "bare s", "bare steps/s", "utilization"],
-        [
-            [r["startup"] for r in runs],
-            [r["seconds"] for r in runs],
-            run_rate,
-            [b["seconds"] for b in bares],
-            bare_rate,
-            utilization,
-        ],
-        [".2f", ".2f", ",.0f", ".2f", ",.0f", ".3f"],
-    )
+        ["repeat", "start-up s", "run s", "run steps/s", "bare steps/s", "utilization", "2 bare st/s", "scaling",
+         "run/2 bare"],
+        [[r["startup"] for r in runs], [r["seconds"] for r in runs], run_rate, bare_rate, utilization, pair_rate,
+         scaling, overhead],
+        [".2f", ".2f", ",.0f", ",.0f", ".3f", ",.0f", ".3f", ".3f"],
+    )  # fmt: skip
     print(f"   start-up s: trials' start to {WORKERS} workers connected, not in run s (nan: no such line)")
     table(
         f"2. rollout loop vs raw mj_step: {TASK}, frame_skip {task.env.frame_skip}, {len(seeds)} episodes, "
@@ -242,10 +262,25 @@ def main() -> None:
         [[s for s, _ in rollouts], rollout_rate, [s for s, _ in raws], raw_rate, loop_ratio],
         [".2f", ",.0f", ".2f", ",.0f", ".3f"],
     )
-    print(f"\nutilization  (median) {statistics.median(utilization):.3f}   target >= 0.9")
-    print(f"rollout/raw  (median) {statistics.median(loop_ratio):.3f}   target >= 0.8")
+    median = statistics.median
+    print(f"\nutilization  (median) {median(utilization):.3f}   target >= {UTILIZATION_TARGET}")
+    print(f"  machine scaling (two bare loops at once over 2 x one) {median(scaling):.3f}")
+    print(f"  run over two bare loops at once {median(overhead):.3f}")
+    print(f"rollout/raw  (median) {median(loop_ratio):.3f}   target >= {ROLLOUT_TARGET}")
     print(f"total time {time.perf_counter() - began:.0f} s")
+    sides = {"run env-steps/s": median(run_rate), "2 x bare env-steps/s": WORKERS * median(bare_rate)}
+    figures.add("utilization", median(utilization), "ratio", UTILIZATION_TARGET, sides)
+    sides = {"rollout env-steps/s": median(rollout_rate), "raw env-steps/s": median(raw_rate)}
+    figures.add("rollout/raw", median(loop_ratio), "ratio", ROLLOUT_TARGET, sides)
+    figures.add("machine scaling", median(scaling), "ratio", None, {"two bare env-steps/s": median(pair_rate)})
+    figures.add("run / two bare loops at once", median(overhead), "ratio")
+    figures.add("same work", float(same_work and same_states), "bool")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--bare"]:
+        bare = bare_loop(Task(TASK))
+        print(json.dumps({"steps": sum(bare["steps"].values()), "seconds": bare["seconds"]}))
+    else:
+        main()
