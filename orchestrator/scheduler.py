@@ -128,8 +128,8 @@ class Scheduler:
         self._pending: list[tuple[tuple, int, str]] = []
         self._order = itertools.count()
         self._workers: dict[str, _Worker] = {}
-        # Workers holding fewer than per_worker jobs, oldest first: with hundreds of workers,
-        # dispatch looks only at these (few, once all are busy), not at every worker.
+        # Workers holding fewer than per_worker jobs: with hundreds of workers, dispatch looks
+        # only at these (few, once all are busy), not at every worker.
         self._free: dict[str, None] = {}
         self._completed: list[Completion] = []
         self.jobs_sent = 0
