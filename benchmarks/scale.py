@@ -6,7 +6,7 @@ the time its requests would take on a real worker.
 
 First it measures what a request takes on a worker, in this process, on the real trial loop: the
 episodes of Hopper-v5 CMA-ES candidates (popsize 16, a linear policy, the first iterations) and
-Hopper-v5 PPO collection slots (the default 2 slots of 1,024 steps). Then, for each distribution
+Hopper-v5 PPO collection slots (the default 8 slots of 256 steps). Then, for each distribution
 and worker count, simulated workers (PROCESSES processes, one Zenoh session per SESSION_WORKERS
 workers) each run one job at a time: a job of k requests is answered after the sum of k draws
 from the distribution, with k pings (the empty request) as its results. The coordinator keeps
