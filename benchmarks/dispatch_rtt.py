@@ -24,6 +24,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable, Iterator  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
+from typing import Any  # noqa: E402
 
 import zenoh  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
@@ -163,11 +164,19 @@ def pool() -> Trip:
 
 
 def ray_trips() -> tuple[Trip, Trip] | None:
+    """Ray's daemons run only meanwhile: they take CPU in the background, which would slow the others."""
     try:
         import ray
     except ImportError:
         return None
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        return _ray_trips(ray)
+    finally:
+        ray.shutdown()
 
+
+def _ray_trips(ray: Any) -> tuple[Trip, Trip]:
     @ray.remote
     def task() -> None:
         return None
@@ -204,10 +213,6 @@ def main() -> None:
     except importlib.metadata.PackageNotFoundError:
         ray_version = "not installed (pip install -c constraints.txt -e '.[bench]')"
     figures = Figures(describe({"eclipse-zenoh": importlib.metadata.version("eclipse-zenoh"), "ray": ray_version}))
-    if ray_version[0].isdigit():
-        import ray
-
-        ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     results: dict[str, list[Trip]] = {}
     for _ in range(REPEATS):
         runs = {"choreograph": choreograph(), "zenoh get (floor)": zenoh_floor(), "Pool.apply": pool()}
