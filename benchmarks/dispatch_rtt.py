@@ -164,7 +164,7 @@ def pool() -> Trip:
 
 
 def ray_trips() -> tuple[Trip, Trip] | None:
-    """Ray's daemons run only meanwhile: they take CPU in the background, which would slow the others."""
+    """Ray's daemons run only meanwhile, so that their background work does not fall on the others."""
     try:
         import ray
     except ImportError:
