@@ -19,5 +19,6 @@ def test_jobs_grow_with_the_workers_until_the_coordinator_s_share_is_bounded():
     per_job = {n: batching.requests_per_job(seconds, plenty, n) for n in (10, 100, 1000)}
     assert per_job[10] == 10 and per_job[100] < per_job[1000] <= wire.MAX_ROWS
     for workers, rows in per_job.items():
-        jobs_per_s = workers / (rows * seconds)  # every worker finishing a job every rows x seconds
-        assert jobs_per_s * batching.COORDINATOR_S_PER_JOB <= batching.COORDINATOR_BUSY + 1e-9
+        # A job of rows x seconds is long enough that the per-job costs of all workers' jobs stay
+        # within the coordinator's share: the rule's arithmetic, not a measured time.
+        assert rows * seconds * batching.COORDINATOR_BUSY >= workers * batching.COORDINATOR_S_PER_JOB - 1e-12
