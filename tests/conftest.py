@@ -1,11 +1,14 @@
-"""Helpers shared by the tests: the real CLI in a subprocess, sweep files, run-dir readers."""
+"""Helpers shared by the tests: the real CLI in a subprocess, sweep files, run-dir readers, and
+recordings made on machines that compute as this one does."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
 import sys
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -75,3 +78,36 @@ def pose_as_worker(session: zenoh.Session, name: str, on_query) -> tuple:
     worker_id = f"{name}-{session.zid()}"
     queryable = session.declare_queryable(keys.job_key(keys.DEFAULT_NAMESPACE, worker_id), on_query)
     return queryable, session.liveliness().declare_token(keys.worker_token(keys.DEFAULT_NAMESPACE, worker_id))
+
+
+RECORDED_TASKS = ("Hopper-v5", "Walker2d-v5", "InvertedPendulum-v5")
+
+
+@cache
+def numerics_key() -> str:
+    """What decides the bits of the recorded runs on this machine, hashed: NumPy's and its BLAS's
+    numerics, the recorded tasks' physics, and torch's (PPO) on a fixed small network."""
+    import torch
+
+    from workers.environment import fingerprint, numerics
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(11, 64), torch.nn.Tanh(), torch.nn.Linear(64, 3))
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    loss = torch.distributions.Normal(net(torch.randn(256, 11)), 0.5).log_prob(torch.randn(256, 3)).mean()
+    loss.backward()
+    optimizer.step()
+    digest = hashlib.sha256(numerics().encode())
+    digest.update("".join(fingerprint(task).digest for task in RECORDED_TASKS).encode())
+    digest.update(b"".join(p.detach().numpy().tobytes() for p in net.parameters()))
+    return digest.hexdigest()[:16]
+
+
+def recorded(folder: Path) -> Path:
+    """Where `folder`'s recordings of this machine's numerics are: CPUs of other instruction sets
+    compute other bits with every version equal (workers/environment.py), so a recording compares
+    only on a machine that computes as its own did. `folder` holds those of the first machine
+    (2026-12-15, an Intel Xeon with AVX-512); `folder/numerics-KEY` those of others, made by the
+    same code (the commit named in `folder/numerics-KEY/MADE`) on a machine of that key."""
+    other = folder / f"numerics-{numerics_key()}"
+    return other if other.is_dir() else folder

@@ -15,8 +15,8 @@ from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.scheduler import spot_checked
 from tests.conftest import ROOT, popen_cli, read_metrics, read_summary, run_cli
 
-# A real worker process that lies about itself (its MuJoCo version, or its physics) and counts the
-# jobs it is given.
+# A real worker process that lies about itself (its MuJoCo version, or its physics), or not at all,
+# and counts the jobs it is given.
 FAKER = """
 import sys
 from workers.threads import pin_single_thread
@@ -28,7 +28,7 @@ import workers.worker as worker
 lie, jobs_file, endpoint = sys.argv[1:4]
 if lie == "mujoco":
     mujoco.__version__ = "3.1.0"
-else:
+elif lie == "physics":
     true_fingerprint = environment.fingerprint
     environment.fingerprint = lambda spec: true_fingerprint(spec).model_copy(update={"digest": "0" * 64})
 handle = worker.JobRunner.handle
@@ -43,9 +43,11 @@ worker.serve([endpoint], namespace="lab", wait_s=30)
 """
 
 
-def _script(code: str, *args: str) -> subprocess.Popen:
+def _script(code: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
     """A worker of the tests' own making, from this checkout."""
-    return subprocess.Popen([sys.executable, "-c", code, *args], env={**os.environ, "PYTHONPATH": str(ROOT)})
+    return subprocess.Popen(
+        [sys.executable, "-c", code, *args], env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
+    )
 
 
 def _run(path, run_dir, endpoint: str, *flags: str) -> subprocess.Popen:
@@ -87,13 +89,19 @@ def test_workers_of_other_versions_physics_or_namespace_get_no_job(sweep_file, t
     endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
     coordinator = _run(path, run_dir, endpoint)
     fakers = [_script(FAKER, lie, str(tmp_path / f"{lie}.jobs"), endpoint) for lie in ("mujoco", "physics")]
+    # Honest, with every version equal, but its BLAS kernels those of a CPU without FMA: its
+    # linear policies compute other bits.
+    fakers.append(
+        _script(FAKER, "none", str(tmp_path / "none.jobs"), endpoint, env={"OPENBLAS_CORETYPE": "Sandybridge"})
+    )
     elsewhere = local_workers.spawn(1, [endpoint], namespace="choreograph", wait_s=30)  # another run's namespace
-    output = _finished_by_honest_workers(coordinator, "gets no job", 2, endpoint, "lab", 1, fakers + elsewhere)
+    output = _finished_by_honest_workers(coordinator, "gets no job", 3, endpoint, "lab", 1, fakers + elsewhere)
     assert coordinator.returncode == 0, output
     assert f"mujoco 3.1.0 (here {mujoco.__version__})" in output, output
     assert "the physics of InvertedPendulum-v5" in output, output
-    assert output.count("gets no job") == 2 and output.count("joined (") == 1, output
-    assert not (tmp_path / "mujoco.jobs").exists() and not (tmp_path / "physics.jobs").exists()
+    assert output.count("its numerics") == 1, output
+    assert output.count("gets no job") == 3 and output.count("joined (") == 1, output
+    assert not any((tmp_path / f"{lie}.jobs").exists() for lie in ("mujoco", "physics", "none"))
     assert not (run_dir / "workers.jsonl").exists()
 
 

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from tests.conftest import CLOCK_FIELDS, ROOT, read_metrics, run_cli
+from tests.conftest import CLOCK_FIELDS, ROOT, numerics_key, read_metrics, recorded, run_cli
 from workers.contract.tasks import Task, task_ids
 
 STEPS = 1000
@@ -71,18 +71,18 @@ def test_a_worker_says_once_when_a_task_has_no_lean_step():
 def test_a_run_has_the_numbers_it_had_with_gymnasiums_step(name, tmp_path):
     """Metrics recorded before the lean step existed (CMA-ES on Hopper and Walker2d, PPO on
     Hopper), against the same sweep now."""
-    recorded = DATA / name
-    result = run_cli("run", str(recorded / "sweep.yaml"), "--in-process", "--run-dir", str(tmp_path / "run"))
+    result = run_cli("run", str(DATA / name / "sweep.yaml"), "--in-process", "--run-dir", str(tmp_path / "run"))
     assert result.returncode == 0, result.stdout + result.stderr
     timed = (*CLOCK_FIELDS, "update_fps")  # PPO's update speed is a measurement, not a number of the run
+    folder = recorded(DATA) / name
     expected = {
         path.stem: [json.loads(line) for line in path.read_text().splitlines()]
-        for path in sorted(recorded.glob("*.jsonl"))
+        for path in sorted(folder.glob("*.jsonl"))
     }
     got = read_metrics(tmp_path / "run", drop_clock=False)
     assert {k: [_without(r, timed) for r in rows] for k, rows in got.items()} == {
         k: [_without(r, timed) for r in rows] for k, rows in expected.items()
-    }
+    }, f"against {folder.relative_to(ROOT)}; this machine's numerics are {numerics_key()}"
 
 
 def _without(row: dict, keys: tuple[str, ...]) -> dict:

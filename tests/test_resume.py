@@ -23,7 +23,17 @@ from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.trials import Trial, run_trials
-from tests.conftest import FAST_SWEEP, ROOT, popen_cli, pose_as_worker, read_metrics, read_summary, run_cli
+from tests.conftest import (
+    FAST_SWEEP,
+    ROOT,
+    numerics_key,
+    popen_cli,
+    pose_as_worker,
+    read_metrics,
+    read_summary,
+    recorded,
+    run_cli,
+)
 from workers.contract import keys
 
 # PPO's throughput fields differ between any two runs; everything else must not.
@@ -367,16 +377,18 @@ DATA = Path(__file__).parent / "data" / "v1"
 def test_a_run_directory_of_the_previous_release_resumes_and_continues_exactly(tmp_path, name, iterations):
     """Written before the algorithm seam (checkpoint format 1): it loads, and its extension equals
     the longer run of the previous release."""
-    run_dir = tmp_path / "run"
-    shutil.copytree(DATA / f"{name}-run", run_dir)
+    run_dir, folder = tmp_path / "run", recorded(DATA)
+    shutil.copytree(folder / f"{name}-run", run_dir)
     result = run_cli("resume", str(run_dir), "-o", f"budget.iterations={iterations}", "--in-process")
     assert result.returncode == 0, result.stdout + result.stderr
     drop = ("elapsed_s", "wall_time", "update_fps", "eval_return")
-    expected = [json.loads(line) for line in (DATA / f"{name}-{iterations}-iterations.jsonl").read_text().splitlines()]
+    expected = [
+        json.loads(line) for line in (folder / f"{name}-{iterations}-iterations.jsonl").read_text().splitlines()
+    ]
     got = [json.loads(line) for line in (run_dir / "trials" / "c0-s0" / "metrics.jsonl").read_text().splitlines()]
     assert [{k: v for k, v in r.items() if k not in drop} for r in got] == [
         {k: v for k, v in r.items() if k not in drop} for r in expected
-    ]
+    ], f"against {folder.relative_to(ROOT)}; this machine's numerics are {numerics_key()}"
 
 
 def test_a_checkpoint_of_another_format_version_is_refused_naming_it(tmp_path):

@@ -1,8 +1,14 @@
-"""This process's Environment: the versions that decide a worker's numbers, and its physics.
+"""This process's Environment: the versions that decide a worker's numbers, its numerics and its
+physics.
 
 A task's fingerprint is the SHA-256 of a short rollout that depends on nothing but the task: a
 reset with seed 0, then fixed actions, hashing every observation and reward. Two hosts whose
 MuJoCo, gymnasium or numpy compute one bit apart hash apart.
+
+The numerics digest hashes what policies and CMA-ES compute besides physics, on fixed inputs:
+matrix products, an eigendecomposition and NumPy's elementwise math. The same NumPy wheel picks
+its BLAS kernels and SIMD loops by CPU at run time, so an AVX-512 host and an AVX2 host compute
+policies a bit apart with every version equal (OPENBLAS_CORETYPE=Sandybridge shows it on one).
 """
 
 from __future__ import annotations
@@ -41,6 +47,23 @@ def fingerprint(spec: TaskSpec) -> Fingerprint:
     return Fingerprint(task=task.task_id, digest=digest.hexdigest())
 
 
+@cache
+def numerics() -> str:
+    rng = np.random.default_rng(0)
+    values = rng.normal(size=1000)
+    digest = hashlib.sha256()
+    for rows, cols in ((1, 4), (3, 11), (6, 17), (64, 64)):  # linear policies' shapes, and an MLP's
+        matrix = rng.normal(size=(rows, cols))
+        digest.update((matrix @ rng.normal(size=cols)).tobytes())
+        digest.update((matrix @ matrix.T).tobytes())
+    square = rng.normal(size=(36, 36))
+    digest.update(np.linalg.eigh(square @ square.T)[0].tobytes())  # pycma's covariance update
+    for function in (np.sin, np.cos, np.exp, np.tanh, np.sqrt, np.log):
+        digest.update(function(np.abs(values)).tobytes())
+    digest.update(np.array([values.sum(), values.mean(), values.std()]).tobytes())
+    return digest.hexdigest()
+
+
 def describe(tasks: Iterable[TaskSpec]) -> Environment:
     return Environment(
         choreograph=version("choreograph"),
@@ -48,5 +71,6 @@ def describe(tasks: Iterable[TaskSpec]) -> Environment:
         mujoco=mujoco.__version__,
         gymnasium=gymnasium.__version__,
         numpy=np.__version__,
+        numerics=numerics(),
         physics=tuple(fingerprint(spec) for spec in tasks),
     )

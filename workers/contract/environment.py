@@ -2,8 +2,9 @@
 
 The coordinator asks each worker that joins, on the worker's own environment key, with the tasks
 it is about to run (a Probe); the worker answers with its Environment: the versions of what decides
-its numbers, and a fingerprint of a short fixed rollout of each task. Both travel as JSON, checked
-by these models; `decode` raises ProtocolError and nothing else.
+its numbers, a digest of its linear algebra and math on fixed inputs (the same versions compute
+apart on CPUs of other instruction sets), and a fingerprint of a short fixed rollout of each task.
+Both travel as JSON, checked by these models; `decode` raises ProtocolError and nothing else.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class Environment(BaseModel):
     mujoco: Version
     gymnasium: Version
     numpy: Version
+    numerics: str = Field(pattern=r"^[0-9a-f]{64}$")
     physics: tuple[Fingerprint, ...] = Field(max_length=MAX_TASKS)
 
     def differences(self, other: Environment) -> list[str]:
@@ -46,6 +48,8 @@ class Environment(BaseModel):
             for name in ("choreograph", "protocol", "mujoco", "gymnasium", "numpy")
             if getattr(self, name) != getattr(other, name)
         ]
+        if other.numerics != self.numerics:
+            out.append("its numerics (matrix products and NumPy's math compute other bits: another CPU's kernels?)")
         theirs = {f.task: f.digest for f in other.physics}
         out += [f"the physics of {f.task}" for f in self.physics if theirs.get(f.task) != f.digest]
         return out
