@@ -206,19 +206,25 @@ class Scheduler:
 
     def _reply_handler(self, event: str, worker_id: str, *ids: object) -> zenoh.handlers.Callback:
         """Events `(event, worker_id, *ids, ok, payload, from_worker)` per reply, then
-        `(event + " final", worker_id, *ids)`."""
+        `(event + " final", worker_id, *ids)` if none came from the worker: a reply from it settles
+        the query (completed, retried or dropped), and one event less per job is one wake-up less
+        of the caller's thread, 0.05 ms of a round trip (benchmarks/dispatch_rtt.py)."""
         zid = keys.zid_of(worker_id)
+        answered = False  # set on Zenoh's thread; Zenoh calls on_final after the last reply
 
         def on_reply(reply: zenoh.Reply) -> None:
+            nonlocal answered
             ok = reply.ok is not None
             sample = reply.ok if ok else reply.err
             assert sample is not None
             sender = reply.replier_id
             from_worker = sender is not None and str(sender.zid) == zid
+            answered = answered or from_worker
             self._events.put((event, worker_id, *ids, ok, sample.payload.to_bytes(), from_worker))
 
         def on_final() -> None:
-            self._events.put((event + " final", worker_id, *ids))
+            if not answered:
+                self._events.put((event + " final", worker_id, *ids))
 
         return zenoh.handlers.Callback(on_reply, on_final, indirect=False)
 
