@@ -47,42 +47,47 @@ def _simulate(env: Any) -> Callable[[np.ndarray], None]:
     return simulate
 
 
-def _upright(env: Any, healthy: Callable[[], bool]) -> Step:
-    """Hopper and Walker2d: forward speed plus a reward while `healthy()`, less the control cost;
-    terminated once not healthy."""
+def _upright(env: Any, healthy: Callable[[list[float], list[float]], bool]) -> Step:
+    """Hopper and Walker2d: forward speed plus a reward while `healthy(qpos, qvel)`, less the
+    control cost; terminated once not healthy.
+
+    Their dozen state entries are read out as Python floats once per step: elementwise NumPy calls
+    on arrays this small cost ~1-5 us each, a third of Hopper's physics in all (benchmarks/
+    lean_step.py). Python floats are float64 and the operations are the same, so are the bits."""
     simulate, qpos, qvel, dt = _simulate(env), env.data.qpos, env.data.qvel, env.dt
     forward, ctrl_cost, healthy_reward = env._forward_reward_weight, env._ctrl_cost_weight, env._healthy_reward
     terminate, skip = env._terminate_when_unhealthy, 1 if env._exclude_current_positions_from_observation else 0
 
     def step(action: np.ndarray) -> tuple[np.ndarray, Any, bool, bool, dict]:
-        before = qpos[0]
+        before = float(qpos[0])
         simulate(action)
-        x_velocity = (qpos[0] - before) / dt
-        observation = np.concatenate((qpos[skip:], np.clip(qvel, -10, 10)))
-        ok = healthy()
-        reward = (forward * x_velocity + ok * healthy_reward) - ctrl_cost * np.sum(np.square(action))
+        position, velocity = qpos.tolist(), qvel.tolist()
+        x_velocity = (position[0] - before) / dt
+        # np.clip(qvel, -10, 10), NaN kept as NaN
+        clipped = [-10.0 if v < -10.0 else 10.0 if v > 10.0 else v for v in velocity]
+        observation = np.array(position[skip:] + clipped)
+        ok = healthy(position, velocity)
+        reward = (forward * x_velocity + ok * healthy_reward) - ctrl_cost * np.square(action).sum()
         return observation, reward, (not ok) and terminate, False, {}
 
     return step
 
 
 def _hopper(env: Any) -> Step:
-    qpos, qvel = env.data.qpos, env.data.qvel
     (min_state, max_state), (min_z, max_z) = env._healthy_state_range, env._healthy_z_range
     min_angle, max_angle = env._healthy_angle_range
 
-    def healthy() -> bool:
-        state = np.concatenate((qpos[2:], qvel))
-        ok = bool(((min_state < state) & (state < max_state)).all()) and min_z < qpos[1] < max_z
-        return ok and min_angle < qpos[2] < max_angle
+    def healthy(qpos: list[float], qvel: list[float]) -> bool:
+        # all of state_vector()[2:] strictly inside the range: NaN is not
+        ok = all(min_state < v < max_state for v in qpos[2:]) and all(min_state < v < max_state for v in qvel)
+        return ok and min_z < qpos[1] < max_z and min_angle < qpos[2] < max_angle
 
     return _upright(env, healthy)
 
 
 def _walker2d(env: Any) -> Step:
-    qpos = env.data.qpos
     (min_z, max_z), (min_angle, max_angle) = env._healthy_z_range, env._healthy_angle_range
-    return _upright(env, lambda: bool(min_z < qpos[1] < max_z and min_angle < qpos[2] < max_angle))
+    return _upright(env, lambda qpos, qvel: min_z < qpos[1] < max_z and min_angle < qpos[2] < max_angle)
 
 
 def _runner(env: Any, skip_if_excluded: int) -> Step:
