@@ -15,8 +15,9 @@ every worker `per_worker` jobs deep from an endless supply of requests, batched 
 - "adaptive": orchestrator/batching.py's rule, jobs that grow with the workers.
 Over a WINDOW_S window it records the jobs/s the coordinator sustained, its CPU per job (this
 process: scheduler, Zenoh's threads, encoding and decoding), and the utilization real workers
-would get (the simulated work done over workers x window). The coordinator's share is 1 - that:
-the part of the workers' time spent waiting on it. Target: under 5% at 1,000 workers.
+would get: the simulated work done in the window (each simulator logs the stretch of its worker's
+time every job takes) over workers x window. The coordinator's share is 1 - that: the part of the
+workers' time spent waiting on it. Target: under 5% at 1,000 workers.
 """
 
 from workers.threads import pin_single_thread
@@ -60,29 +61,38 @@ SWEEPS = {
 }
 
 
-def request_seconds(config: dict) -> list[float]:
-    """A request's seconds on a worker, from the trial loop's own jobs run here one request per job."""
+def request_seconds(config: dict) -> tuple[list[float], float]:
+    """A request's seconds on a worker, from the trial loop's own jobs run here one request per job;
+    and the coordinator's own work per request in that loop (the algorithm's ask and tell, building
+    and encoding jobs, decoding and taking replies): everything but the worker's `handle`."""
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "sweep.yaml"
         path.write_text(yaml.safe_dump({"name": "scale", "task": "Hopper-v5", "seeds": [0], **config}))
         trial = Trial(sweep.load(path).trials[0], 0)
-    runner, seconds = JobRunner("scale"), []
+    runner, seconds, on_worker = JobRunner("scale"), [], 0.0
+    started = time.process_time()
     while trial.active:
         for job in trial.next_jobs(workers=10**6):  # one request per job
-            ok, reply = runner.handle(wire.encode(job))
+            payload = wire.encode(job)
+            handled = time.process_time()
+            ok, reply = runner.handle(payload)
+            on_worker += time.process_time() - handled
             assert ok, reply
             decoded = wire.decode(reply, wire.Reply, job.kind)
             seconds.append(decoded.seconds / len(decoded.results))
             trial.take(job.job_id, decoded)
         trial.finish_iteration()
-    return seconds
+    return seconds, (time.process_time() - started - on_worker) / len(seconds)
 
 
-# -- simulated workers (each process: `scale.py --simulate ENDPOINT FIRST COUNT SEED FILE`) ---------
+# -- simulated workers (each process: `scale.py --simulate ENDPOINT FIRST COUNT SEED FILE LOG`) -----
 
 
-def simulate(endpoint: str, first: int, count: int, seed: int, distribution: Path) -> None:
+def simulate(endpoint: str, first: int, count: int, seed: int, distribution: Path, log: Path) -> None:
+    """Answers jobs as `count` workers would; appends each job's stretch of its worker's time to
+    `log` as "start end" (time.monotonic(), one clock for all processes of this machine)."""
     draws = json.loads(distribution.read_text())
+    stretches = log.open("a", buffering=1)
     rng = random.Random(seed)
     due: list[tuple[float, int, zenoh.Query, bytes]] = []  # (when, order, query, reply)
     free_at: dict[str, float] = {}
@@ -99,6 +109,7 @@ def simulate(endpoint: str, first: int, count: int, seed: int, distribution: Pat
         free_at[worker_id] = done
         reply = wire.encode(wire.Reply(job_id=job_id, worker=worker_id, seconds=work, results=(Pong(),) * rows))
         with lock:
+            stretches.write(f"{done - work} {done}\n")
             heapq.heappush(due, (done, next(order), query, reply))
             lock.notify()
 
@@ -135,12 +146,15 @@ def drive(workers: int, per_request_s: float, adaptive: bool, distribution: Path
     endpoint = _free_loopback_endpoint()
     session = keys.open_session(keys.config("peer", listen=[endpoint]), "the benchmark's coordinator")
     share = math.ceil(workers / PROCESSES)
+    logs = [distribution.with_name(f"stretches-{first}.txt") for first in range(0, workers, share)]
+    for log in logs:
+        log.unlink(missing_ok=True)
     procs = [
         subprocess.Popen(
             [sys.executable, __file__, "--simulate", endpoint, str(first), str(min(share, workers - first))]
-            + [str(first), str(distribution)]
+            + [str(first), str(distribution), str(log)]
         )
-        for first in range(0, workers, share)
+        for first, log in zip(range(0, workers, share), logs)
     ]
     try:
         scheduler = Scheduler(session)
@@ -162,27 +176,27 @@ def drive(workers: int, per_request_s: float, adaptive: bool, distribution: Path
                 scheduler.submit(job, (sent,))
                 sent += 1
 
-        # Each completed job's work is the stretch [end - seconds, end] of its worker's time (a
-        # worker runs its jobs one after another); what of it falls in the window counts, and jobs
-        # are collected until those that started in the window have all ended.
         started = time.monotonic()
         window = (started + WARMUP_S, started + WARMUP_S + max(WINDOW_S, 6 * job_s))
-        work, jobs, cpu, cpu_total = 0.0, 0, 0.0, 0.0
-        while True:
+        jobs, cpu = 0, 0.0
+        while (now := time.monotonic()) < window[1]:
             top_up()
             done = scheduler.wait(0.05)
-            now = time.monotonic()
             if cpu == 0.0 and now >= window[0]:
                 cpu = time.process_time()
             for completion in done:
                 assert completion.reply is not None, completion.error
-                work += max(0.0, min(now, window[1]) - max(now - completion.reply.seconds, window[0]))
-                jobs += window[0] <= now < window[1]
-            if now >= window[1] and not cpu_total:
-                cpu_total = time.process_time() - cpu
-            if now >= window[1] + 3 * job_s + 1.0:
-                break
+                jobs += now >= window[0]
+        cpu_total = time.process_time() - cpu
         wall = window[1] - window[0]
+        for proc in procs:  # before reading their logs, so that no line is half written
+            proc.kill()
+            proc.wait()
+        work = 0.0  # the simulated workers' time within the window that jobs took
+        for log in logs:
+            for line in log.read_text().splitlines():
+                start, end = map(float, line.split())
+                work += max(0.0, min(end, window[1]) - max(start, window[0]))
         return {"rows": rows, "job_s": rows * per_request_s, "jobs_per_s": jobs / wall,
                 "cpu_per_job_ms": 1e3 * cpu_total / max(jobs, 1), "coordinator_cpu": cpu_total / wall,
                 "utilization": work / (workers * wall)}  # fmt: skip
@@ -198,12 +212,18 @@ def main() -> None:
     figures = Figures(describe({"eclipse-zenoh": importlib.metadata.version("eclipse-zenoh")}))
     with tempfile.TemporaryDirectory() as scratch:
         for name, config in SWEEPS.items():
-            seconds = request_seconds(config)
+            seconds, trial_work = request_seconds(config)
             distribution = Path(scratch) / "seconds.json"
             distribution.write_text(json.dumps(seconds))
             mean = statistics.fmean(seconds)
             print(f"\n{name}: {len(seconds)} requests, mean {1e3 * mean:.1f} ms, median "
                   f"{1e3 * statistics.median(seconds):.1f} ms, max {1e3 * max(seconds):.1f} ms")  # fmt: skip
+            # The simulation below answers pings, so it leaves this out: the trial's own work fills
+            # one coordinator core at mean / trial_work workers, whatever the scheduler costs.
+            print(f"the trial's own work per request on the coordinator: {1e6 * trial_work:.0f} us; "
+                  f"it alone fills one core at {mean / trial_work:,.1f} workers")  # fmt: skip
+            figures.add(f"{name}: trial work per request", 1e6 * trial_work, "us")
+            figures.add(f"{name}: workers the trial work alone fills a core with", mean / trial_work, "workers")
             print(f"{'workers':>8}{'batching':>10}{'requests/job':>14}{'job':>9}{'jobs/s':>9}"
                   f"{'CPU/job':>10}{'coord. CPU':>12}{'utilization':>13}")  # fmt: skip
             for workers in WORKERS:
@@ -224,7 +244,7 @@ def main() -> None:
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--simulate"]:
-        endpoint, first, count, seed, distribution = sys.argv[2:7]
-        simulate(endpoint, int(first), int(count), int(seed), Path(distribution))
+        endpoint, first, count, seed, distribution, log = sys.argv[2:8]
+        simulate(endpoint, int(first), int(count), int(seed), Path(distribution), Path(log))
     else:
         main()
