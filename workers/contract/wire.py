@@ -22,7 +22,7 @@ from functools import cache
 from typing import Annotated, Any, ClassVar, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import PolicySpec
@@ -311,10 +311,9 @@ def decode(data: bytes, expected: type[M], kind: type[Request] | None = None) ->
     if expected is Job:
         shared_layout, row_layout = _layout(named, only=named.SHARED), _layout(named, skip=named.SHARED)
         shared = reader.part(header["shared"], shared_layout, "shared")
-        parts = [
-            _validate(named, _nest(shared | reader.part(row, row_layout, f"row {i}")), f"row {i}")
-            for i, row in enumerate(rows)
-        ]
+        parts = _validate_rows(
+            named, [_nest(shared | reader.part(row, row_layout, f"row {i}")) for i, row in enumerate(rows)]
+        )
         if header["envelope"].keys() & {"requests"}:
             raise ProtocolError("the envelope must not hold the rows")
         reader.done()
@@ -323,7 +322,7 @@ def decode(data: bytes, expected: type[M], kind: type[Request] | None = None) ->
         raise ProtocolError("a reply shares no fields")
     result = named.RESULT
     layout = _layout(result)
-    parts = [_validate(result, _nest(reader.part(row, layout, f"row {i}")), f"row {i}") for i, row in enumerate(rows)]
+    parts = _validate_rows(result, [_nest(reader.part(row, layout, f"row {i}")) for i, row in enumerate(rows)])
     if header["envelope"].keys() & {"results"}:
         raise ProtocolError("the envelope must not hold the rows")
     reader.done()
@@ -405,6 +404,26 @@ def _validate(model: type[BaseModel], values: Any, where: str) -> Any:
         raise ProtocolError(f"invalid {where}: {exc}") from None
 
 
+@cache
+def _rows(model: type[Part]) -> TypeAdapter:
+    return TypeAdapter(tuple[model, ...])  # type: ignore[valid-type]
+
+
+def _validate_rows(model: type[Part], values: list[dict[str, Any]]) -> tuple[Any, ...]:
+    """All of a message's rows in one call: pydantic's per-call overhead once per message instead of
+    once per row, a fifth to a half of decoding a row (benchmarks/scale.py counts rows by the
+    hundred thousand a second)."""
+    try:
+        return _rows(model).validate_python(values)
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"row {e['loc'][0]}: {'.'.join(map(str, e['loc'][1:])) or model.__name__}: {e['msg']}" for e in exc.errors()
+        )
+        raise ProtocolError(f"invalid rows: {problems}") from None
+    except (TypeError, ValueError) as exc:  # a validator that met a value of another type
+        raise ProtocolError(f"invalid rows: {exc}") from None
+
+
 def check_normalizer(obs_mean: np.ndarray, obs_std: np.ndarray) -> None:
     """What a request's observation normalizer must be for a worker to run it."""
     if obs_mean.shape != obs_std.shape:
@@ -418,4 +437,3 @@ def check_normalizer(obs_mean: np.ndarray, obs_std: np.ndarray) -> None:
 def all_finite(*arrays: np.ndarray) -> bool:
     joined = arrays[0] if len(arrays) == 1 else np.concatenate([a.ravel() for a in arrays])
     return bool(np.isfinite(joined).all())
-
