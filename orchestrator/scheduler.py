@@ -208,7 +208,7 @@ class Scheduler:
         """Events `(event, worker_id, *ids, ok, payload, from_worker)` per reply, then
         `(event + " final", worker_id, *ids)` if none came from the worker: a reply from it settles
         the query (completed, retried or dropped), and one event less per job is one wake-up less
-        of the caller's thread, 0.05 ms of a round trip (benchmarks/dispatch_rtt.py)."""
+        of the caller's thread."""
         zid = keys.zid_of(worker_id)
         answered = False  # set on Zenoh's thread; Zenoh calls on_final after the last reply
 

@@ -52,8 +52,9 @@ def _upright(env: Any, healthy: Callable[[list[float], list[float]], bool]) -> S
     control cost; terminated once not healthy.
 
     Their dozen state entries are read out as Python floats once per step: elementwise NumPy calls
-    on arrays this small cost ~1-5 us each, a third of Hopper's physics in all (benchmarks/
-    lean_step.py). Python floats are float64 and the operations are the same, so are the bits."""
+    on arrays this small cost ~1-5 us each, and took Hopper's step 34 us beside 89 us of physics
+    (16 us now; docs/performance.md). Python floats are float64 and the operations are the same,
+    so are the bits."""
     simulate, qpos, qvel, dt = _simulate(env), env.data.qpos, env.data.qvel, env.dt
     forward, ctrl_cost, healthy_reward = env._forward_reward_weight, env._ctrl_cost_weight, env._healthy_reward
     terminate, skip = env._terminate_when_unhealthy, 1 if env._exclude_current_positions_from_observation else 0
