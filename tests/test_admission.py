@@ -89,11 +89,9 @@ def test_workers_of_other_versions_physics_or_namespace_get_no_job(sweep_file, t
     endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
     coordinator = _run(path, run_dir, endpoint)
     fakers = [_script(FAKER, lie, str(tmp_path / f"{lie}.jobs"), endpoint) for lie in ("mujoco", "physics")]
-    # Honest, with every version equal, but its BLAS kernels those of a CPU without FMA: its
-    # linear policies compute other bits.
-    fakers.append(
-        _script(FAKER, "none", str(tmp_path / "none.jobs"), endpoint, env={"OPENBLAS_CORETYPE": "Sandybridge"})
-    )
+    # Honest, with every version equal, but its BLAS kernels those of a CPU of 2004 (SSE3), which
+    # no machine picks by itself: its linear policies compute other bits.
+    fakers.append(_script(FAKER, "none", str(tmp_path / "none.jobs"), endpoint, env={"OPENBLAS_CORETYPE": "Prescott"}))
     elsewhere = local_workers.spawn(1, [endpoint], namespace="choreograph", wait_s=30)  # another run's namespace
     output = _finished_by_honest_workers(coordinator, "gets no job", 3, endpoint, "lab", 1, fakers + elsewhere)
     assert coordinator.returncode == 0, output

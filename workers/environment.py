@@ -8,7 +8,7 @@ MuJoCo, gymnasium or numpy compute one bit apart hash apart.
 The numerics digest hashes what policies and CMA-ES compute besides physics, on fixed inputs:
 matrix products, an eigendecomposition and NumPy's elementwise math. The same NumPy wheel picks
 its BLAS kernels and SIMD loops by CPU at run time, so an AVX-512 host and an AVX2 host compute
-policies a bit apart with every version equal (OPENBLAS_CORETYPE=Sandybridge shows it on one machine).
+policies a bit apart with every version equal (OPENBLAS_CORETYPE=Prescott shows it on one machine).
 """
 
 from __future__ import annotations
