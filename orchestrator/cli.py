@@ -17,6 +17,7 @@ pin_single_thread()  # before anything imports numpy
 
 from pydantic import ValidationError  # noqa: E402
 from rich.console import Console  # noqa: E402
+from rich.markup import escape  # noqa: E402
 
 from orchestrator.errors import UserError  # noqa: E402
 from workers.contract.keys import DEFAULT_NAMESPACE  # noqa: E402
@@ -137,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         }[args.command]
         return command(args)
     except UserError as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False, markup=True, soft_wrap=True)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False, markup=True, soft_wrap=True)
         return exc.exit_code
 
 
@@ -275,28 +276,32 @@ def _free_loopback_endpoint() -> str:
 def _run(args: argparse.Namespace) -> int:
     stop = _Stop.install()
     from orchestrator import sweep
+    from orchestrator.adaptive import Adaptive
     from orchestrator.rundir import RunDir, default_path
     from orchestrator.trials import Trial
 
     plan = sweep.load(args.sweep, args.override)
     serving = _serving(args)
     _live(args).check()
-    trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
+    adaptive = Adaptive(plan, lambda spec, index: (Trial(spec, index), []))
+    trials = adaptive.start()
     serving.open()
     try:
-        rundir = RunDir.create(args.run_dir or default_path(plan.trials[0].config.name), plan.resolved)
+        rundir = RunDir.create(args.run_dir or default_path(plan.name), plan.resolved)
     except UserError:
         serving.close()
         raise
     what = f"{len(trials)} trials of {args.sweep}"
-    return _drive(what, trials, plan, rundir, serving, args, stop, restored={})
+    if plan.search is not None:
+        what = f"a search of {plan.search.trials} configurations x {len(plan.seeds)} seeds of {args.sweep}"
+    return _drive(what, adaptive, plan, rundir, serving, args, stop)
 
 
 def _resume(args: argparse.Namespace) -> int:
     stop = _Stop.install()
     from orchestrator import resume
-    from orchestrator.rundir import RunDir
-    from orchestrator.trials import Trial
+    from orchestrator.adaptive import Adaptive, check_recorded
+    from orchestrator.rundir import RunDir, read_search
 
     add_seeds = resume.parse_seeds(args.add_seeds) if args.add_seeds else []
     serving = _serving(args)
@@ -304,8 +309,11 @@ def _resume(args: argparse.Namespace) -> int:
     rundir = RunDir.open(args.run_dir)
     try:
         ran, plan = resume.load(rundir, args.override, add_seeds)
-        trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
-        restored = resume.restore(trials, ran, rundir, _warn)
+        restorer = resume.Restorer(ran, rundir, _warn)
+        adaptive = Adaptive(plan, restorer)
+        trials = adaptive.start()
+        check_recorded(adaptive, read_search(rundir.path))
+        restorer.settle()
         rundir.write_sweep(plan.resolved)
         serving.open()
     except BaseException:
@@ -313,7 +321,7 @@ def _resume(args: argparse.Namespace) -> int:
         raise
     todo = sum(trial.active for trial in trials)
     what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
-    return _drive(what, trials, plan, rundir, serving, args, stop, restored)
+    return _drive(what, adaptive, plan, rundir, serving, args, stop)
 
 
 def _live(args: argparse.Namespace):
@@ -323,7 +331,7 @@ def _live(args: argparse.Namespace):
 
 
 def _warn(text: str) -> None:
-    console.print(f"[yellow]warning:[/yellow] {text}", highlight=False, soft_wrap=True)
+    console.print(f"[yellow]warning:[/yellow] {escape(text)}", highlight=False, soft_wrap=True)
 
 
 def _serving(args: argparse.Namespace) -> _Zenoh | _InProcess:
@@ -435,19 +443,21 @@ class _Zenoh:
         self.session.close()
 
 
-def _drive(what, trials, plan, rundir, serving: _Zenoh | _InProcess, args, stop: _Stop, restored: dict) -> int:
+def _drive(what, adaptive, plan, rundir, serving: _Zenoh | _InProcess, args, stop: _Stop) -> int:
     """Serve the trials until they end or a stop."""
     from orchestrator.dashboard import Dashboard
-    from orchestrator.progress import Progress, summary_table
+    from orchestrator.progress import Progress, search_lines, summary_table
     from orchestrator.trials import run_trials
 
     console.print(
         f"choreograph: {what}; coordinator on [bold]{serving.where}[/bold]; results in {rundir.path}", highlight=False
     )
-    dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, _live(args))
+    trials = adaptive.trials
+    expected = adaptive.configurations * len(plan.seeds)
+    dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, _live(args), expected)
     for trial in trials:
-        dashboard.replay(trial, restored.get(trial.spec.id, []))
-    executor = serving.start(rundir, [trial.spec.task for trial in trials], plan.verify.fraction)
+        dashboard.replay(trial, adaptive.restored[trial.spec.id])
+    executor = serving.start(rundir, plan.tasks, plan.verify.fraction)
 
     def stopping() -> str | None:
         if stop.signal is not None:
@@ -464,6 +474,7 @@ def _drive(what, trials, plan, rundir, serving: _Zenoh | _InProcess, args, stop:
                 on_tick=progress.tick,
                 stop=stopping,
                 observer=dashboard,
+                conductor=adaptive,
             )
     finally:
         dashboard.close()
@@ -471,6 +482,8 @@ def _drive(what, trials, plan, rundir, serving: _Zenoh | _InProcess, args, stop:
         rundir.close()
     rows = [t.summary() for t in trials]
     console.print(summary_table(rows))
+    for line in search_lines(adaptive.summary() if plan.search or plan.schedule else None):
+        console.print(line, highlight=False)
     console.print(f"results: {rundir.path} (summary.json, trials/<id>/metrics.jsonl, best_policy.npz)", highlight=False)
     if reason is not None:
         console.print(f"[red]stopped:[/red] {reason}; continue with: choreograph resume {rundir.path}", highlight=False)
@@ -571,19 +584,28 @@ def _interrupt(signum, frame):
 
 
 def _status(args: argparse.Namespace) -> int:
-    from orchestrator.progress import summary_table
-    from orchestrator.rundir import WORKER_EVENTS, latest_checkpoint, lock_holder, read_summary, worker_events
+    from orchestrator.progress import search_lines, summary_table
+    from orchestrator.rundir import (
+        WORKER_EVENTS,
+        latest_checkpoint,
+        lock_holder,
+        read_search,
+        read_summary,
+        worker_events,
+    )
 
     rows = read_summary(args.run_dir)
     holder = lock_holder(args.run_dir)
     for row in rows:
-        if holder is None and row["status"] in ("pending", "running"):
+        if holder is None and row["status"] in ("pending", "running", "waiting"):
             row["status"] = "interrupted"  # its coordinator died without saying so
         if row["status"] in ("interrupted", "failed"):
             found = latest_checkpoint(args.run_dir / "trials" / row["id"] / "checkpoints", lambda text: None)
             start = f"iteration {found[0]['iteration']}" if found else "the start"
             row["status"] += f" (resumable from {start})"
     console.print(summary_table(rows))
+    for line in search_lines(read_search(args.run_dir)):
+        console.print(line, highlight=False)
     console.print(f"coordinator: {holder}" if holder else "no coordinator runs on this directory", highlight=False)
     events = worker_events(args.run_dir)
     mixed = [e for e in events if e["event"] == "mixed versions"]

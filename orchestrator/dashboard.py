@@ -143,29 +143,37 @@ def rerun_binary() -> str | None:
 
 
 class Dashboard:
-    def __init__(self, folder: Path, trials: list[Trial], motion_every: int, live: Live = Live()):
+    def __init__(
+        self, folder: Path, trials: list[Trial], motion_every: int, live: Live = Live(), expected: int | None = None
+    ):
+        """`trials`: those the run starts with; a search adds more (`added`), up to `expected` in all."""
         self.folder, self.motion_every = folder, motion_every
         ids = recording_ids(folder)
         self.part = len(list(folder.glob("curves-*.rrd")))
         live_sinks = live.sinks(len(RECORDINGS))
         self.curves, self.motion = (self._stream(n, ids[n], sinks) for n, sinks in zip(RECORDINGS, live_sinks))
         self._configs: dict[str, list[Trial]] = {}
-        for trial in trials:
-            self._configs.setdefault(_config_of(trial), []).append(trial)
         # Per configuration: iteration -> {trial id: (best, mean)}, until every seed has it.
-        self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {c: {} for c in self._configs}
+        self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {}
         self._models = {task: Task(task).env for task in {t.spec.task for t in trials}}
         self.segment_s = motion_segment_s(self._models)
         self._motions: dict[str, tuple[Trial, int, int]] = {}  # motion job id -> (trial, iteration, env steps)
         self.curves.send_blueprint(_curves_blueprint(any(_tracking(t) for t in trials)))
         first = trials[0]
         track = scene.body_paths(self._models[first.spec.task].model, f"motion/{first.spec.id}")[1]
-        self.motion.send_blueprint(motion_blueprint(track, len(trials), any(_tracking(t) for t in trials)))
-        for index, trial in enumerate(trials):
-            self._style(trial)
-            root = f"motion/{trial.spec.id}"
-            self.motion.log(root, rr.Transform3D(translation=[0.0, TRIAL_SPACING_M * index, 0.0]), static=True)
-            scene.log_scene(self.motion, root, self._models[trial.spec.task].model, _tracking(trial))
+        shown = max(len(trials), expected or 0)
+        self.motion.send_blueprint(motion_blueprint(track, shown, any(_tracking(t) for t in trials)))
+        for trial in trials:
+            self._add(trial)
+
+    def _add(self, trial: Trial) -> None:
+        config = _config_of(trial)
+        self._configs.setdefault(config, []).append(trial)
+        self._pending.setdefault(config, {})
+        self._style(trial)
+        root = f"motion/{trial.spec.id}"
+        self.motion.log(root, rr.Transform3D(translation=[0.0, TRIAL_SPACING_M * trial.index, 0.0]), static=True)
+        scene.log_scene(self.motion, root, self._models[trial.spec.task].model, _tracking(trial))
 
     def _stream(self, name: str, recording_id: str, sinks: list) -> rr.RecordingStream:
         stream = rr.RecordingStream(
@@ -197,6 +205,10 @@ class Dashboard:
                 self.curves.log(f"configs/{what}/{config}", lines, static=True)
 
     # -- the trial loop's observer ------------------------------------------------------------
+
+    def added(self, trial: Trial, rows: list[dict[str, Any]]) -> None:
+        self._add(trial)
+        self.replay(trial, rows)
 
     def iteration(self, trial: Trial, row: dict[str, Any]) -> list[wire.Job]:
         """Log a trial's metrics row; ask for its motion when one is due."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from rich.console import Console, Group
 from rich.live import Live
@@ -17,6 +18,10 @@ REFRESH_S = 0.5
 
 def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
+
+
+def _value(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
 class Progress:
@@ -90,7 +95,7 @@ def summary_table(rows: list[dict]) -> Table:
     for column in ("trial", "config", "seed", "status", "best return", "episodes", "env steps", "wall time"):
         table.add_column(column, justify="left" if column in ("trial", "config", "status") else "right")
     for row in rows:
-        config = " ".join(f"{k}={v}" for k, v in row["config"].items())
+        config = " ".join(f"{k}={_value(v)}" for k, v in row["config"].items())
         status = row["status"] + (f": {row['reason'].splitlines()[0][:80]}" if row.get("reason") else "")
         table.add_row(
             row["id"],
@@ -103,3 +108,20 @@ def summary_table(rows: list[dict]) -> Table:
             f"{row.get('elapsed_s', 0):.1f} s",
         )
     return table
+
+
+def search_lines(search: dict[str, Any] | None) -> list[str]:
+    """A search's or a schedule's state under the trial table: configurations by state, the best."""
+    if search is None:
+        return []
+    lines = [
+        f"configurations: {search['done']} done, {search['running']} running, {search['stopped']} stopped early, "
+        f"{search['failed']} failed, of {search['configurations']}"
+    ]
+    best = search.get("best")
+    if isinstance(best, dict):
+        metric = next((k for k in best if k not in ("configuration", "config")), None)
+        config = " ".join(f"{k}={_value(v)}" for k, v in best.get("config", {}).items())
+        value = best.get(metric) if metric else None
+        lines.append(f"best so far: c{best.get('configuration')} ({config}), {metric} {_fmt(value)}")
+    return lines

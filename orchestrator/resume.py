@@ -7,6 +7,7 @@ equals one started with the larger budget or the extra seeds from the beginning.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -47,36 +48,54 @@ def load(rundir: RunDir, overrides: list[str], add_seeds: list[int]) -> tuple[sw
     return ran, sweep.load(path, [*overrides, *more])
 
 
-def restore(
-    trials: list[Trial], ran: sweep.Sweep, rundir: RunDir, warn: Callable[[str], None]
-) -> dict[str, list[dict[str, Any]]]:
-    """Bring every trial back to its newest checkpoint, and return each one's metrics rows up to
-    there; raises UserError, before anything is written, when the new budget cannot continue what
-    ran."""
-    ran_by_id = {spec.id: spec for spec in ran.trials}
-    restored = {}
-    for trial in trials:
-        rows = restored[trial.spec.id] = restore_trial(trial, rundir, warn)
-        before = ran_by_id.get(trial.spec.id)
-        if before is None:
-            continue  # an added seed: a new trial
-        horizon = algorithms.get(trial.spec.config.algorithm).horizon
+class Restorer:
+    """Makes the continued run's trials (as orchestrator/adaptive.py asks for them), each put back
+    where its newest checkpoint left it and checked against what ran. Until `settle()`, nothing is
+    written, so a resume refused on any trial leaves the run directory as it was; trials made after
+    (a search's later batches) settle at once."""
+
+    def __init__(self, ran: sweep.Sweep, rundir: RunDir, warn: Callable[[str], None]):
+        self.ran_budget = sweep.Budget.model_validate(ran.resolved["budget"])
+        self.ran_seeds = set(ran.seeds)
+        self.rundir, self.warn = rundir, warn
+        self._unsettled: list[Trial] | None = []
+
+    def __call__(self, spec: sweep.TrialSpec, index: int) -> tuple[Trial, list[dict[str, Any]]]:
+        trial = Trial(spec, index)
+        rows = restore_trial(trial, self.rundir, self.warn)
+        if spec.seed in self.ran_seeds:  # else an added seed: a new trial
+            self._check_budget(trial, rows)
+        if self._unsettled is None:
+            settle_trial(trial, self.rundir)
+        else:
+            self._unsettled.append(trial)
+        return trial, rows
+
+    def settle(self) -> None:
+        """Every check passed: now the files follow."""
+        for trial in self._unsettled or ():
+            settle_trial(trial, self.rundir)
+        self._unsettled = None
+
+    def _check_budget(self, trial: Trial, rows: list[dict[str, Any]]) -> None:
+        """A new budget must continue what ran: refused where the numbers would differ from a run
+        started with it, or where it is below what the trial already ran."""
+        spec = trial.spec
+        before = dataclasses.replace(spec, config=spec.config.model_copy(update={"budget": self.ran_budget}))
+        horizon = algorithms.get(spec.config.algorithm).horizon
         old = horizon(before.params, trial_shape(before))
-        new = horizon(trial.spec.params, trial_shape(trial.spec))
+        new = horizon(spec.params, trial_shape(spec))
         if old != new:
             why = next(h for h in (old, new) if h is not None)[0]
             raise UserError(
-                f"budget: {why}, so trial {trial.spec.id} cannot be extended to equal a longer run; "
+                f"budget: {why}, so trial {spec.id} cannot be extended to equal a longer run; "
                 "resume with the budget it started with, or start a new run"
             )
-        budget = trial.spec.config.budget
+        budget = spec.config.budget
         for row in rows[:-1]:
             if budget_used(budget, row["iteration"], row["episodes"], row["env_steps"]) >= 1.0:
                 raise UserError(
-                    f"budget: {budget.model_dump(exclude_none=True)} is less than trial {trial.spec.id} has "
+                    f"budget: {budget.model_dump(exclude_none=True)} is less than trial {spec.id} has "
                     f"already run (reached at iteration {row['iteration']}, checkpointed at {rows[-1]['iteration']}); "
                     "a budget can only grow on resume"
                 )
-    for trial in trials:  # every check passed: now the files follow
-        settle_trial(trial, rundir)
-    return restored

@@ -1,7 +1,9 @@
 """The run directory: what a run leaves on disk, and the only code that writes it.
 
 RUN_DIR/sweep.yaml                 the sweep file as run (overrides applied)
-RUN_DIR/summary.json               {"trials": [{id, seed, config, status, ...}, ...]}
+RUN_DIR/summary.json               {"trials": [{id, seed, config, status, ...}, ...], and for a search
+                                   or a schedule "search": {configurations, done, running, stopped,
+                                   failed, best, drawn, decisions} (orchestrator/adaptive.py)}
 RUN_DIR/trials/<id>/config.yaml    the trial's resolved config
 RUN_DIR/trials/<id>/metrics.jsonl  one JSON object per iteration
 RUN_DIR/trials/<id>/best_policy.npz  best policy so far: plain numpy arrays, no pickle
@@ -203,8 +205,9 @@ class RunDir:
         with open(self.path / WORKER_EVENTS, "a") as f:
             f.write(json.dumps(row) + "\n")
 
-    def write_summary(self, trials: list[dict[str, Any]]) -> None:
-        write_atomic(self.path / SUMMARY, json.dumps({"trials": trials}, indent=2).encode())
+    def write_summary(self, trials: list[dict[str, Any]], search: dict[str, Any] | None = None) -> None:
+        summary = {"trials": trials} | ({} if search is None else {"search": search})
+        write_atomic(self.path / SUMMARY, json.dumps(summary, indent=2).encode())
 
     def close(self) -> None:
         for f in self._metrics.values():
@@ -266,6 +269,17 @@ def read_summary(path: Path) -> list[dict[str, Any]]:
             expected = ", ".join(f"{key} ({kind.__name__})" for key, kind in _SUMMARY_ROW.items())
             raise UserError(f"{summary}: trials[{i}]: expected an object with {expected}")
     return data["trials"]
+
+
+def read_search(path: Path) -> dict[str, Any] | None:
+    """The summary's account of a search or a schedule (None for a plain sweep)."""
+    search = json.loads((path / SUMMARY).read_text()).get("search") if (path / SUMMARY).is_file() else None
+    if search is None:
+        return None
+    counts = ("configurations", "done", "running", "stopped", "failed")
+    if not (isinstance(search, dict) and all(isinstance(search.get(key), int) for key in counts)):
+        raise UserError(f"{path / SUMMARY}: search: expected an object with {', '.join(counts)} (integers)")
+    return search
 
 
 _SUMMARY_ROW = {"id": str, "seed": int, "config": dict, "status": str, "episodes": int, "env_steps": int}

@@ -1,20 +1,22 @@
 """Sweep files: schema, overrides, validation with precise messages, expansion into trials.
 
-Trials are grid x zip x seeds. Every trial's config is validated in full (including the
-algorithm's own params) before anything runs, and every problem is reported with the file, the
-key path, the line it came from (or the -o flag that set it), what was expected and, for a
-misspelled key, the likely intended name.
+Trials are grid x zip x seeds, or, with `search`, the configurations a sampler draws while the run
+goes (x seeds). Every trial's config is validated in full (including the algorithm's own params)
+before anything runs (a search's: each distribution's ends, a point inside and every choice), and
+every problem is reported with the file, the key path, the line it came from (or the -o flag that
+set it), what was expected and, for a misspelled key, the likely intended name.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import difflib
 import itertools
 import re
 import types
 import typing
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -37,6 +39,8 @@ import algorithms
 from orchestrator import imitation
 from orchestrator.errors import UserError
 from orchestrator.imitation import ImitateConfig
+from orchestrator.schedule import ScheduleSpec
+from orchestrator.search import Choice, LogUniform, SearchSpec, Uniform
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import TRACKING_ONLY, LinearPolicy, PolicySpec
 from workers.contract.tasks import TaskSpec, task_ids
@@ -148,12 +152,16 @@ class TrialConfig(BaseModel):
 
 
 # Keys of a sweep file that shape the run rather than any one trial.
-RUN_KEYS = ("seeds", "sweep", "checkpoint", "dashboard", "verify")
+RUN_KEYS = ("seeds", "sweep", "search", "schedule", "checkpoint", "dashboard", "verify")
+# What a search may not vary: what the run's workers are checked for, and what names the params.
+NOT_SEARCHED = ("name", "algorithm", "task", *RUN_KEYS)
 
 
 class SweepFile(TrialConfig):
     seeds: list[NonNegativeInt] = Field(min_length=1)
     sweep: SweepSpec = Field(default_factory=SweepSpec)
+    search: SearchSpec | None = None
+    schedule: ScheduleSpec | None = None
     checkpoint: CheckpointSpec = Field(default_factory=CheckpointSpec)
     dashboard: DashboardSpec = Field(default_factory=DashboardSpec)
     verify: VerifySpec = Field(default_factory=VerifySpec)
@@ -169,6 +177,7 @@ class SweepFile(TrialConfig):
 @dataclass(frozen=True)
 class TrialSpec:
     id: str  # stable: c<config index>-s<seed>, so added seeds never renumber existing trials
+    configuration: int  # the config index
     label: str  # the swept values, e.g. "params.sigma0=0.1"
     varied: dict[str, Any]
     seed: int
@@ -182,10 +191,16 @@ class TrialSpec:
 class Sweep:
     source: str
     resolved: dict[str, Any]  # the sweep file with overrides applied
-    trials: list[TrialSpec]
+    name: str
+    trials: list[TrialSpec]  # a search's are drawn while it runs: none here
+    tasks: list[TaskSpec]  # what the run's workers must have
+    seeds: list[int]
+    search: SearchSpec | None
+    schedule: ScheduleSpec | None
     checkpoint: CheckpointSpec
     dashboard: DashboardSpec
     verify: VerifySpec
+    configure: Callable[[int, dict[str, Any]], list[TrialSpec]]  # a drawn configuration's trials
 
 
 _DOTTED = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -232,37 +247,149 @@ def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
     for kind, axes in (("grid", base.sweep.grid), ("zip", base.sweep.zip)):
         for key in axes:
             origins[tuple(key.split("."))] = (f"sweep.{kind}.{key}", lines.get(("sweep", kind, key)))
+    for key in base.search.space if base.search else ():
+        origins[tuple(key.split("."))] = (f"search.space.{key}", lines.get(("search", "space", key)))
+
+    def configure(index: int, varied: dict[str, Any]) -> tuple[list[TrialSpec], list[str]]:
+        return _configuration(raw, index, varied, base.seeds, path, report, origins)
+
+    _check_run_keys(base, report)
     trials, problems = [], []
-    for config_index, varied in enumerate(_combinations(base.sweep)):
-        trial_raw = {key: value for key, value in copy.deepcopy(raw).items() if key not in RUN_KEYS}
-        for key, value in varied.items():
-            _set_dotted(trial_raw, key, value, path, f"sweep key {key}")
-        try:
-            config = TrialConfig.model_validate(trial_raw)
-        except ValidationError as exc:
-            problems += report.lines_of(exc, (), origins)
-            continue
-        try:
-            params = config.algorithm_params()
-        except ValidationError as exc:
-            problems += report.lines_of(exc, ("params",), origins, config.params_model())
-            continue
-        try:
-            task = imitation.resolve(config.task)
-        except UserError as exc:
-            problems.append(f"{report._where(('task',), origins)}: {exc}")
-            continue
-        try:
-            policy = _policy(config, task)
-        except UserError as exc:
-            problems.append(f"{report._where(('policy',), origins)}: {exc}")
-            continue
-        label = " ".join(f"{key}={_short(value)}" for key, value in varied.items())
-        for seed in base.seeds:
-            trials.append(TrialSpec(f"c{config_index}-s{seed}", label, varied, seed, config, params, task, policy))
+    if base.search is None:
+        for index, varied in enumerate(_combinations(base.sweep)):
+            specs, found = configure(index, varied)
+            trials += specs
+            problems += found
+    else:
+        for varied in _search_points(base.search):
+            problems += configure(0, varied)[1]
     if problems:
         raise UserError("\n".join(dict.fromkeys(problems)))
-    return Sweep(str(path), raw, trials, base.checkpoint, base.dashboard, base.verify)
+    tasks = [spec.task for spec in trials] or [configure(0, next(_search_points(base.search)))[0][0].task]
+
+    def configure_drawn(index: int, varied: dict[str, Any]) -> list[TrialSpec]:
+        specs, found = configure(index, varied)
+        if found:
+            raise UserError("\n".join(dict.fromkeys(found)))
+        return specs
+
+    return Sweep(
+        str(path),
+        raw,
+        base.name,
+        trials,
+        tasks,
+        base.seeds,
+        base.search,
+        base.schedule,
+        base.checkpoint,
+        base.dashboard,
+        base.verify,
+        configure_drawn,
+    )
+
+
+def _configuration(
+    raw: dict,
+    index: int,
+    varied: dict[str, Any],
+    seeds: list[int],
+    path: Path,
+    report: _Report,
+    origins: dict[KeyPath, tuple[str, int | None]],
+) -> tuple[list[TrialSpec], list[str]]:
+    """The trials of one configuration (the sweep file with `varied` set), or what is wrong with it."""
+    trial_raw = {key: value for key, value in copy.deepcopy(raw).items() if key not in RUN_KEYS}
+    for key, value in varied.items():
+        _set_dotted(trial_raw, key, value, path, f"{origins.get(tuple(key.split('.')), (key,))[0]}")
+    try:
+        config = TrialConfig.model_validate(trial_raw)
+    except ValidationError as exc:
+        return [], report.lines_of(exc, (), origins)
+    try:
+        params = config.algorithm_params()
+    except ValidationError as exc:
+        return [], report.lines_of(exc, ("params",), origins, config.params_model())
+    try:
+        task = imitation.resolve(config.task)
+    except UserError as exc:
+        return [], [f"{report._where(('task',), origins)}: {exc}"]
+    try:
+        policy = _policy(config, task)
+    except UserError as exc:
+        return [], [f"{report._where(('policy',), origins)}: {exc}"]
+    label = " ".join(f"{key}={_label(value)}" for key, value in varied.items())
+    return [
+        TrialSpec(f"c{index}-s{seed}", index, label, varied, seed, config, params, task, policy) for seed in seeds
+    ], []
+
+
+def _search_points(search: SearchSpec | None) -> Iterator[dict[str, Any]]:
+    """Configurations that together try every end of every range, a point inside it and every
+    choice: what validating a search's space before it runs checks."""
+    assert search is not None
+    inside = {
+        key: (dist.range[0] + 0.377 * (dist.range[1] - dist.range[0]))
+        for key, dist in search.space.items()
+        if isinstance(dist, (Uniform, LogUniform))
+    }
+    values = {
+        key: dist.choice if isinstance(dist, Choice) else [*dist.range, *([inside[key]] if key in inside else [])]
+        for key, dist in search.space.items()
+    }
+    for i in range(max(len(v) for v in values.values())):
+        yield {key: v[min(i, len(v) - 1)] for key, v in values.items()}
+
+
+def _check_run_keys(base: SweepFile, report: _Report) -> None:
+    """What a search and a schedule name: keys a search may vary, metrics the algorithm reports,
+    milestones inside the budget."""
+    problems = []
+    metrics = metric_names(base.algorithm)
+    if base.search is not None:
+        if base.sweep.grid or base.sweep.zip:
+            problems.append(
+                f"{report._where(('search',), {})}: search: a search draws its configurations; "
+                "it takes no sweep.grid or sweep.zip (sweep those with separate runs)"
+            )
+        for key in base.search.space:
+            if not _DOTTED.match(key) or key.split(".")[0] in NOT_SEARCHED:
+                problems.append(
+                    f"{report._where(('search', 'space', key), {})}: search.space.{key}: "
+                    + (
+                        f"{key.split('.')[0]} cannot be searched"
+                        if _DOTTED.match(key)
+                        else "expected a dotted key path such as params.sigma0"
+                    )
+                )
+        metric = base.search.objective.metric
+        if metric not in metrics:
+            problems.append(
+                f"{report._where(('search', 'objective', 'metric'), {})}: search.objective.metric: "
+                f"{base.algorithm} reports no {metric!r}; expected one of: {', '.join(metrics)}"
+            )
+    if base.schedule is not None:
+        if base.schedule.metric not in metrics:
+            problems.append(
+                f"{report._where(('schedule', 'metric'), {})}: schedule.metric: {base.algorithm} reports no "
+                f"{base.schedule.metric!r}; expected one of: {', '.join(metrics)}"
+            )
+        counter, values = base.schedule.counter, base.schedule.counter_values
+        limit = getattr(base.budget, counter)
+        if limit is not None and values[-1] >= limit:
+            problems.append(
+                f"{report._where(('schedule', 'milestones', counter), {})}: schedule.milestones.{counter}: "
+                f"milestones must come before the budget's {counter}: {limit}, got {values}"
+            )
+    if problems:
+        raise UserError("\n".join(problems))
+
+
+def metric_names(algorithm: str) -> list[str]:
+    """The metrics of a trial's rows that a search or a schedule may judge by (not timings: they
+    differ between runs)."""
+    fields = [f.name for f in dataclasses.fields(algorithms.get(algorithm).metrics)]
+    return ["iteration", "episodes", "env_steps", *(name for name in fields if name not in ("episodes", "env_steps"))]
 
 
 def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
@@ -302,6 +429,11 @@ def _anchored(anchor: Callable[[Any, Path], Any], inside: list[str], value: Any,
     for name in inside:
         whole = whole[name]
     return whole
+
+
+def _label(value: Any) -> str:
+    """A swept or drawn value as a configuration's label shows it (a sampled float: 4 digits)."""
+    return f"{value:.4g}" if isinstance(value, float) else _short(value)
 
 
 def _short(value: Any) -> str:
@@ -408,12 +540,22 @@ _UNION_TAGS = {
     "policy": {"linear", "mlp", "open_loop", "feedback"},
     "task": {"id", "imitate"},
     "character": {"humanoid", "file"},
+    "schedule": {"successive_halving", "hyperband"},
 }
 
 
+_DISTRIBUTION_TAGS = ("uniform", "log_uniform", "int_uniform", "choice")
+
+
 def _clean_loc(loc: tuple) -> KeyPath:
-    """Drop the union tags pydantic puts in the path of an error (policy.mlp.hidden)."""
-    return tuple(p for i, p in enumerate(loc) if not (i and p in _UNION_TAGS.get(str(loc[i - 1]), ())))
+    """Drop the union tags pydantic puts in the path of an error (policy.mlp.hidden,
+    search.space.KEY.uniform.uniform)."""
+    return tuple(
+        p
+        for i, p in enumerate(loc)
+        if not (i and p in _UNION_TAGS.get(str(loc[i - 1]), ()))
+        and not (p in _DISTRIBUTION_TAGS and i + 1 < len(loc) and loc[i + 1] == p)
+    )
 
 
 def _allowed_keys(parent: KeyPath, params: type[BaseModel] | None) -> list[str]:

@@ -84,7 +84,7 @@ class Trial:
 
     @property
     def active(self) -> bool:
-        return self.status in ("pending", "running")
+        return self.status in ("pending", "running", "waiting")
 
     def job_ids(self) -> list[str]:
         return list(self._jobs)
@@ -233,12 +233,28 @@ class Trial:
 
 
 class Observer(Protocol):
+    def added(self, trial: Trial, rows: list[dict[str, Any]]) -> None:
+        """A trial that joined the run while it goes (a search's next batch), with its restored rows."""
+
     def iteration(self, trial: Trial, row: dict[str, Any]) -> list[wire.Job]:
         """A trial's metrics row, as it goes to metrics.jsonl; returns side jobs to run for it,
         outside any trial's numbers (the dashboard's motion recordings)."""
 
     def side_done(self, completion: Completion) -> None:
         """A side job came back (or failed: completion.error)."""
+
+
+class Conductor(Protocol):
+    """What decides which trials run and which wait (orchestrator/adaptive.py)."""
+
+    trials: list[Trial]
+    restored: dict[str, list[dict[str, Any]]]
+
+    def iterated(self, trial: Trial, row: dict[str, Any]) -> None: ...
+
+    def advance(self) -> list[Trial]: ...
+
+    def summary(self) -> dict[str, Any]: ...
 
 
 def budget_used(budget: Budget, iteration: int, episodes: int, env_steps: int) -> float:
@@ -254,22 +270,49 @@ def run_trials(
     on_tick: Callable[[], None] = lambda: None,
     stop: Callable[[], str | None] = lambda: None,
     observer: Observer | None = None,
+    conductor: Conductor | None = None,
 ) -> str | None:
     """Drive every active trial to its budget (or failure). `stop` is asked between events; when
     it gives a reason, every trial's last completed iteration is checkpointed, the unfinished ones
     are marked interrupted, and that reason is returned (None when all trials ended).
 
     `observer` sees every metrics row and may ask for side jobs, which run at the priority of the
-    trial's next iteration and are waited for (up to SIDE_JOBS_WAIT_S) once the trials end."""
-    by_id = {trial.spec.id: trial for trial in trials}
+    trial's next iteration and are waited for (up to SIDE_JOBS_WAIT_S) once the trials end.
+    `conductor` (whose `trials` are `trials`) may add trials, make some wait and stop others; a
+    trial that waits is checkpointed first."""
+    by_id: dict[str, Trial] = {}
     side: set[str] = set()  # side jobs in flight
     # Each trial's state as of its last completed iteration, until a checkpoint holds it.
     unsaved: dict[str, dict[str, Any]] = {}
-    for trial in trials:
-        rundir.start_trial(trial.spec.id, trial.spec.config.model_dump(mode="json") | {"seed": trial.spec.seed})
-        if trial.active:
-            _submit(trial, executor)
-    rundir.write_summary([t.summary() for t in trials])
+
+    def join(new: list[Trial]) -> None:
+        for trial in new:
+            by_id[trial.spec.id] = trial
+            rundir.start_trial(trial.spec.id, trial.spec.config.model_dump(mode="json") | {"seed": trial.spec.seed})
+
+    def summary() -> None:
+        rundir.write_summary([t.summary() for t in trials], conductor.summary() if conductor else None)
+
+    def settle() -> bool:
+        """Decisions, checkpoints of trials that wait or ended, and the next iteration of the
+        others; True when a checkpoint was written."""
+        saved = False
+        if conductor is not None:
+            new = conductor.advance()
+            join(new)
+            for trial in new:
+                if observer is not None:
+                    observer.added(trial, conductor.restored[trial.spec.id])
+        for trial in trials:
+            if trial.status == "waiting" or not trial.active:
+                saved |= _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
+            elif trial.status in ("pending", "running") and not trial.job_ids():
+                _submit(trial, executor)
+        return saved
+
+    join(trials)
+    settle()
+    summary()
     last_summary = time.monotonic()
     reason = None
     while any(trial.active for trial in trials):
@@ -287,13 +330,14 @@ def run_trials(
             if done.error is not None:
                 executor.cancel(trial.job_ids())
                 trial.fail(f"job {done.job_id}: {done.error}")
-                _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
                 continue
             if done.reply is None or not trial.take(done.job_id, done.reply):
                 continue
             before = trial.algorithm.policies()
             row = trial.finish_iteration()
             rundir.append_metrics(trial.spec.id, row)
+            if conductor is not None:
+                conductor.iterated(trial, row)
             for job in observer.iteration(trial, row) if observer else ():
                 executor.submit(job, (trial.iteration, trial.index, -1))
                 side.add(job.job_id)
@@ -301,14 +345,14 @@ def run_trials(
                 if policy is not before.get(name):
                     rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
             unsaved[trial.spec.id] = trial.state()
-            if trial.iteration % checkpoint.every == 0 or not trial.active:
+            if trial.iteration % checkpoint.every == 0:
                 _save(trial, unsaved.pop(trial.spec.id), rundir, checkpoint)
                 last_summary = 0.0  # the summary says which iteration resumes
-            if trial.active:
-                _submit(trial, executor)
+        if settle():
+            last_summary = 0.0
         on_tick()
         if time.monotonic() - last_summary > SUMMARY_EVERY_S:
-            rundir.write_summary([t.summary() for t in trials])
+            summary()
             last_summary = time.monotonic()
     deadline = time.monotonic() + SIDE_JOBS_WAIT_S
     while side and reason is None and time.monotonic() < deadline:
@@ -324,7 +368,7 @@ def run_trials(
             _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
             if trial.active:
                 trial.status = "interrupted"
-    rundir.write_summary([t.summary() for t in trials])
+    summary()
     return reason
 
 
@@ -362,14 +406,15 @@ def settle_trial(trial: Trial, rundir: RunDir) -> None:
         rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
 
 
-def _save(trial: Trial, state: dict[str, Any] | None, rundir: RunDir, checkpoint: CheckpointSpec) -> None:
+def _save(trial: Trial, state: dict[str, Any] | None, rundir: RunDir, checkpoint: CheckpointSpec) -> bool:
     """Checkpoint `state` (the trial's, as of its last completed iteration), if there is one."""
     if state is None:
-        return
+        return False
     rundir.sync_metrics(trial.spec.id)  # the rows a checkpoint covers are on disk before it is
     data = checkpoints.encode(trial.checkpoint_meta() | {"iteration": state["iteration"]}, state)
     rundir.write_checkpoint(trial.spec.id, state["iteration"], data, checkpoint.keep)
     trial.checkpoint = state["iteration"]
+    return True
 
 
 def _submit(trial: Trial, executor: Executor) -> None:

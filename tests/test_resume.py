@@ -104,15 +104,15 @@ def gone(pid: int) -> bool:
         return True
 
 
-def killed_and_resumed(path: Path, run_dir: Path, kill_points: list) -> tuple[int, str]:
-    """Run the sweep on 2 workers, kill -9 the coordinator at each point and resume it; the last
-    resume's exit code and output."""
-    proc = popen_cli("run", str(path), "--workers", "2", "--run-dir", str(run_dir))
+def killed_and_resumed(path: Path, run_dir: Path, kill_points: list, workers: int = 2) -> tuple[int, str]:
+    """Run the sweep on `workers` workers, kill -9 the coordinator at each point and resume it; the
+    last resume's exit code and output."""
+    proc = popen_cli("run", str(path), "--workers", str(workers), "--run-dir", str(run_dir))
     for point in kill_points:
         wait_for(point, proc)
         proc.kill()
         proc.wait()
-        proc = popen_cli("resume", str(run_dir), "--workers", "2")
+        proc = popen_cli("resume", str(run_dir), "--workers", str(workers))
     output, _ = proc.communicate(timeout=240)
     return proc.returncode, output
 

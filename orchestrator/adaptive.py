@@ -1,0 +1,271 @@
+"""Which trials run: a sweep's configurations in batches, drawn by a search or given by a grid, and
+stopped early at milestones by a schedule (orchestrator/search.py, orchestrator/schedule.py).
+
+Every decision is a function of the trials' metrics rows taken in configuration order, never of
+the order in which they arrived: a batch's next configurations are drawn once all of its trials
+have ended, and a milestone is judged once every configuration still in the race has reached it
+(its trials wait there meanwhile, checkpointed). On resume the same decisions are made again from
+the checkpointed rows, so a resumed run draws, stops and continues the same trials.
+
+A grid sweep is one batch of all its configurations; without a schedule nothing waits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from orchestrator.errors import UserError
+from orchestrator.schedule import ScheduleSpec
+from orchestrator.search import Search
+from orchestrator.sweep import Sweep, TrialSpec
+from orchestrator.trials import Trial
+
+ENDED = ("finished", "stopped", "failed")
+# A trial made for a spec, at an index: fresh, or restored from its checkpoint (with its rows).
+MakeTrial = Callable[[TrialSpec, int], tuple[Trial, list[dict[str, Any]]]]
+
+
+@dataclass
+class Batch:
+    configurations: list[int]  # config indices, in order
+    varied: list[dict[str, Any]]
+    trials: dict[int, list[Trial]] = field(default_factory=dict)  # per configuration, one per seed
+    decided: set[tuple[int, int]] = field(default_factory=set)  # (group, milestone index)
+    cut: dict[int, str] = field(default_factory=dict)  # configurations stopped early: why
+    told: bool = False
+
+    def all_trials(self) -> list[Trial]:
+        return [trial for c in self.configurations for trial in self.trials[c]]
+
+
+class Adaptive:
+    def __init__(self, sweep: Sweep, make_trial: MakeTrial):
+        self.sweep = sweep
+        self.search = Search(sweep.search) if sweep.search is not None else None
+        self.schedule: ScheduleSpec | None = sweep.schedule
+        self.make_trial = make_trial
+        self.trials: list[Trial] = []
+        self.restored: dict[str, list[dict[str, Any]]] = {}
+        self.batches: list[Batch] = []
+        self.decisions: list[dict[str, Any]] = []
+        self._at: dict[str, dict[int, dict[str, Any]]] = {}  # trial id -> milestone index -> its row there
+        self._last: dict[str, dict[str, Any]] = {}  # trial id -> its last row
+        self._objectives: dict[int, float] = {}  # told configurations' objectives
+
+    @property
+    def configurations(self) -> int:
+        """How many the run will have run once done."""
+        return len(self.batches[0].configurations) if self.search is None else self.search.spec.trials
+
+    def start(self) -> list[Trial]:
+        """The first batch's trials; then as `advance`."""
+        if self.search is None:
+            by_config: dict[int, list[TrialSpec]] = {}
+            for spec in self.sweep.trials:
+                by_config.setdefault(spec.configuration, []).append(spec)
+            self._open([*by_config], [specs[0].varied for specs in by_config.values()], list(by_config.values()))
+        else:
+            self._draw()
+        return [*self.trials, *self.advance()]
+
+    def iterated(self, trial: Trial, row: dict[str, Any]) -> None:
+        """A trial's new metrics row."""
+        self._last[trial.spec.id] = row
+        if self.schedule is None:
+            return
+        reached = self._at.setdefault(trial.spec.id, {})
+        for m, value in enumerate(self.schedule.counter_values):
+            if m not in reached and row[self.schedule.row_key] >= value:
+                reached[m] = row
+
+    def advance(self) -> list[Trial]:
+        """Make every decision that is due; returns the trials it added (a new batch)."""
+        added = []
+        while self.batches:
+            batch = self.batches[-1]
+            self._judge(batch)
+            self._gate(batch)
+            if batch.told or not all(trial.status in ENDED for trial in batch.all_trials()):
+                break
+            self._tell(batch)
+            if self.search is None or self.search.done:
+                break
+            added += self._draw()
+        return added
+
+    # -- batches -------------------------------------------------------------------------------
+
+    def _draw(self) -> list[Trial]:
+        assert self.search is not None
+        first = sum(len(batch.configurations) for batch in self.batches)
+        varied = self.search.ask()
+        indices = list(range(first, first + len(varied)))
+        return self._open(indices, varied, [self.sweep.configure(i, v) for i, v in zip(indices, varied)])
+
+    def _open(self, indices: list[int], varied: list[dict[str, Any]], specs: list[list[TrialSpec]]) -> list[Trial]:
+        batch = Batch(indices, varied)
+        self.batches.append(batch)
+        added = []
+        for index, seeds in zip(indices, specs):
+            for spec in seeds:
+                trial, rows = self.make_trial(spec, len(self.trials))
+                self.trials.append(trial)
+                batch.trials.setdefault(index, []).append(trial)
+                self.restored[spec.id] = rows
+                for row in rows:
+                    self.iterated(trial, row)
+                added.append(trial)
+        return added
+
+    def _tell(self, batch: Batch) -> None:
+        batch.told = True
+        if self.search is None:
+            return
+        objectives = [
+            self.search.objective([self._last.get(t.spec.id) for t in batch.trials[c]]) for c in batch.configurations
+        ]
+        pruned = [c in batch.cut for c in batch.configurations]
+        self.search.tell(objectives, pruned)
+        for c, value, cut in zip(batch.configurations, objectives, pruned):
+            if not cut:
+                self._objectives[c] = value
+
+    # -- milestones ----------------------------------------------------------------------------
+
+    def _judge(self, batch: Batch) -> None:
+        """Decide every milestone of the batch that every configuration still in it has reached."""
+        schedule = self.schedule
+        if schedule is None:
+            return
+        groups = sorted({schedule.group(p) for p in range(len(batch.configurations))})
+        for group in groups:
+            positions = [p for p in range(len(batch.configurations)) if schedule.group(p) == group]
+            for m in range(schedule.first_decision(positions[0]), len(schedule.counter_values)):
+                if (group, m) in batch.decided:
+                    continue
+                racing = [p for p in positions if batch.configurations[p] not in batch.cut]
+                if not all(self._reached_or_ended(t, m) for p in racing for t in batch.trials[batch.configurations[p]]):
+                    break
+                self._decide(batch, group, m, racing)
+
+    def _reached_or_ended(self, trial: Trial, m: int) -> bool:
+        return m in self._at.get(trial.spec.id, {}) or trial.status in ENDED
+
+    def _value_at(self, trials: list[Trial], m: int) -> float:
+        assert self.schedule is not None
+        values = []
+        for trial in trials:
+            row = self._at.get(trial.spec.id, {}).get(m) or self._last.get(trial.spec.id)
+            if row is not None and row.get(self.schedule.metric) is not None:
+                values.append(float(row[self.schedule.metric]))
+        return math.fsum(values) / len(values) if values else math.nan
+
+    def _decide(self, batch: Batch, group: int, m: int, racing: list[int]) -> None:
+        schedule = self.schedule
+        assert schedule is not None
+        batch.decided.add((group, m))
+        milestone = schedule.counter_values[m]
+        values = {p: self._value_at(batch.trials[batch.configurations[p]], m) for p in racing}
+        if self.search is not None:
+            for p, value in values.items():
+                self.search.report(p, value, milestone)
+        sign = -1.0 if schedule.mode == "max" else 1.0
+        ranked = sorted(racing, key=lambda p: (math.isnan(values[p]), sign * values[p], p))
+        kept = ranked[: schedule.kept(len(ranked))]
+        where = f"{schedule.type} at {schedule.counter} {milestone}"
+        for rank, p in enumerate(ranked, 1):
+            if p in kept:
+                continue
+            config = batch.configurations[p]
+            why = f"{where}: {schedule.metric} {values[p]:.4g} ranked {rank} of {len(ranked)} (kept {len(kept)})"
+            batch.cut[config] = why
+            for trial in batch.trials[config]:
+                if trial.status not in ENDED:
+                    trial.status, trial.reason = "stopped", why
+        self.decisions.append(
+            {
+                "batch": len(self.batches) - 1,
+                "group": group,
+                schedule.counter: milestone,
+                "ranking": [
+                    {"configuration": batch.configurations[p], schedule.metric: _json(values[p])} for p in ranked
+                ],
+                "kept": [batch.configurations[p] for p in kept],
+            }
+        )
+
+    def _gate(self, batch: Batch) -> None:
+        """Trials wait at a milestone their group has not decided yet; decided ones go on."""
+        schedule = self.schedule
+        if schedule is None:
+            return
+        for p, config in enumerate(batch.configurations):
+            group = schedule.group(p)
+            due = [
+                m
+                for m in range(schedule.first_decision(p), len(schedule.counter_values))
+                if (group, m) not in batch.decided
+            ]
+            for trial in batch.trials[config]:
+                if trial.status in ENDED or trial.status == "interrupted":
+                    continue
+                if any(m in self._at.get(trial.spec.id, {}) for m in due):
+                    trial.status = "waiting"
+                elif trial.status == "waiting":
+                    trial.status = "running"
+
+    # -- what status shows ---------------------------------------------------------------------
+
+    def summary(self) -> dict[str, Any]:
+        """Configurations by state, the best so far, and every milestone decision."""
+        states = {"done": 0, "running": 0, "stopped": 0, "failed": 0}
+        for batch in self.batches:
+            for config in batch.configurations:
+                trials = batch.trials[config]
+                if config in batch.cut:
+                    states["stopped"] += 1
+                elif all(t.status == "failed" for t in trials):
+                    states["failed"] += 1
+                elif all(t.status in ENDED for t in trials):
+                    states["done"] += 1
+                else:
+                    states["running"] += 1
+        out: dict[str, Any] = {"configurations": self.configurations, **states}
+        best = self._best()
+        if best is not None:
+            out["best"] = best
+        out["drawn"] = [varied for batch in self.batches for varied in batch.varied]
+        out["decisions"] = self.decisions
+        return out
+
+    def _best(self) -> dict[str, Any] | None:
+        if self.search is None:
+            return None
+        finite = {c: v for c, v in self._objectives.items() if math.isfinite(v)}
+        if not finite:
+            return None
+        sign = 1.0 if self.search.spec.objective.mode == "max" else -1.0
+        config = max(finite, key=lambda c: (sign * finite[c], -c))
+        varied = next(b.varied[b.configurations.index(config)] for b in self.batches if config in b.configurations)
+        return {"configuration": config, "config": varied, self.search.spec.objective.metric: finite[config]}
+
+
+def _json(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def check_recorded(adaptive: Adaptive, recorded: dict[str, Any] | None) -> None:
+    """On resume: the configurations drawn again must be those the run drew (the same Optuna)."""
+    if not recorded:
+        return
+    drawn = [varied for batch in adaptive.batches for varied in batch.varied]
+    before = recorded.get("drawn", [])
+    for index, (now, then) in enumerate(zip(drawn, before)):
+        if now != then:
+            raise UserError(
+                f"configuration {index}: the search drew {now} again, the run had drawn {then} "
+                "(another version of Optuna?); resume it where it ran"
+            )

@@ -1,0 +1,81 @@
+"""Early stopping at fixed budget milestones: successive halving and Hyperband's brackets.
+
+Decisions are made between the trials of one batch of configurations (a sampled search's batch of
+`parallel`, or all of a grid), at milestones of one budget counter, once every configuration still
+in the race has reached the milestone or ended: never by who got there first. A configuration's
+value at a milestone is the mean over its seeds of the metric in the row where each seed first
+reached it (a seed that ended before: its last row). The best `max(1, floor(n * keep))` of the `n`
+configurations go on, ties going to the lower configuration number; the others' trials stop.
+
+Hyperband runs len(milestones) brackets side by side: a batch's configuration number i is in
+bracket i mod len(milestones), and bracket b makes its first decision at milestone b (bracket 0
+is plain successive halving; the last one decides only at the last milestone).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, PositiveInt, field_validator
+
+COUNTERS = ("episodes", "env_steps", "iterations")
+
+
+class _Halving(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    metric: str
+    mode: Literal["max", "min"] = "max"
+    milestones: dict[Literal["episodes", "env_steps", "iterations"], list[PositiveInt]]
+    keep: float = Field(gt=0, lt=1, description="share of the configurations that go on at each milestone")
+
+    @field_validator("milestones")
+    @classmethod
+    def _one_counter(cls, milestones: dict[str, list[int]]) -> dict[str, list[int]]:
+        if len(milestones) != 1:
+            raise ValueError(f"give exactly one of {', '.join(COUNTERS)}, e.g. {{episodes: [200, 600]}}")
+        [(counter, values)] = milestones.items()
+        if not values or any(b <= a for a, b in zip(values, values[1:])):
+            raise ValueError(f"{counter}: expected increasing values, got {values}")
+        return milestones
+
+    @property
+    def counter(self) -> str:
+        return next(iter(self.milestones))
+
+    @property
+    def row_key(self) -> str:
+        """The counter's name in a metrics row."""
+        return "iteration" if self.counter == "iterations" else self.counter
+
+    @property
+    def counter_values(self) -> list[int]:
+        return next(iter(self.milestones.values()))
+
+    def first_decision(self, position: int) -> int:
+        """The first milestone at which the configuration at this position of its batch is judged."""
+        return 0
+
+    def group(self, position: int) -> int:
+        """Configurations are judged against those of their own group (Hyperband: bracket)."""
+        return 0
+
+    def kept(self, ranked: int) -> int:
+        return max(1, math.floor(ranked * self.keep + 1e-9))
+
+
+class SuccessiveHalving(_Halving):
+    type: Literal["successive_halving"]
+
+
+class Hyperband(_Halving):
+    type: Literal["hyperband"]
+
+    def first_decision(self, position: int) -> int:
+        return self.group(position)
+
+    def group(self, position: int) -> int:
+        return position % len(self.counter_values)
+
+
+ScheduleSpec = Annotated[SuccessiveHalving | Hyperband, Field(discriminator="type")]
