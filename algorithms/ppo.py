@@ -361,6 +361,11 @@ class Ppo:
         self.reset_seed, self.iteration = state["reset_seed"], state["iteration"]
         self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])
         self.asked = []
+        # The perturbable params are this algorithm's own, whoever's state it continues from.
+        self.loss.entropy_coeff.fill_(self.params.entropy_coef)
+        if not self.params.anneal_lr:  # annealing sets the rate from params.lr each update
+            for group in self.optimizer.param_groups:
+                group["lr"] = self.params.lr
 
 
 def _horizon(params: PpoParams, shape: TrialShape) -> Horizon | None:
@@ -376,4 +381,5 @@ ALGORITHM = AlgorithmSpec(
     build=Ppo,
     horizon=_horizon,
     policies=("linear", "mlp"),  # its learner is a torch module of these layers
+    perturbable=("lr", "entropy_coef"),
 )

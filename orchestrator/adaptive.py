@@ -17,8 +17,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+from pydantic import ValidationError
+
 from orchestrator.errors import UserError
-from orchestrator.schedule import ScheduleSpec
+from orchestrator.schedule import Pbt, _Halving
 from orchestrator.search import Search
 from orchestrator.sweep import Sweep, TrialSpec
 from orchestrator.trials import Trial
@@ -45,7 +48,9 @@ class Adaptive:
     def __init__(self, sweep: Sweep, make_trial: MakeTrial):
         self.sweep = sweep
         self.search = Search(sweep.search) if sweep.search is not None else None
-        self.schedule: ScheduleSpec | None = sweep.schedule
+        self.schedule = sweep.schedule if isinstance(sweep.schedule, _Halving) else None
+        self.pbt = sweep.schedule if isinstance(sweep.schedule, Pbt) else None
+        self._generation = 0  # population-based training's last decision
         self.make_trial = make_trial
         self.trials: list[Trial] = []
         self.restored: dict[str, list[dict[str, Any]]] = {}
@@ -54,6 +59,7 @@ class Adaptive:
         self._at: dict[str, dict[int, dict[str, Any]]] = {}  # trial id -> milestone index -> its row there
         self._last: dict[str, dict[str, Any]] = {}  # trial id -> its last row
         self._objectives: dict[int, float] = {}  # told configurations' objectives
+        self._changed: list[Trial] = []
 
     @property
     def configurations(self) -> int:
@@ -74,12 +80,14 @@ class Adaptive:
     def iterated(self, trial: Trial, row: dict[str, Any]) -> None:
         """A trial's new metrics row."""
         self._last[trial.spec.id] = row
-        if self.schedule is None:
-            return
         reached = self._at.setdefault(trial.spec.id, {})
-        for m, value in enumerate(self.schedule.counter_values):
-            if m not in reached and row[self.schedule.row_key] >= value:
-                reached[m] = row
+        if self.schedule is not None:
+            for m, value in enumerate(self.schedule.counter_values):
+                if m not in reached and row[self.schedule.row_key] >= value:
+                    reached[m] = row
+        if self.pbt is not None:
+            for k in range(1, row[self.pbt.row_key] // self.pbt.interval + 1):
+                reached.setdefault(k, row)
 
     def advance(self) -> list[Trial]:
         """Make every decision that is due; returns the trials it added (a new batch)."""
@@ -88,6 +96,7 @@ class Adaptive:
             batch = self.batches[-1]
             self._judge(batch)
             self._gate(batch)
+            self._evolve(batch)
             if batch.told or not all(trial.status in ENDED for trial in batch.all_trials()):
                 break
             self._tell(batch)
@@ -183,7 +192,7 @@ class Adaptive:
             why = f"{where}: {schedule.metric} {values[p]:.4g} ranked {rank} of {len(ranked)} (kept {len(kept)})"
             batch.cut[config] = why
             for trial in batch.trials[config]:
-                if trial.status not in ENDED:
+                if trial.status not in ENDED and trial.spec.id not in schedule.continued:
                     trial.status, trial.reason = "stopped", why
         self.decisions.append(
             {
@@ -216,6 +225,79 @@ class Adaptive:
                     trial.status = "waiting"
                 elif trial.status == "waiting":
                     trial.status = "running"
+
+    # -- population-based training -------------------------------------------------------------
+
+    def _evolve(self, batch: Batch) -> None:
+        """Make every generation's decision that all trials have got to; trials wait at the next."""
+        pbt = self.pbt
+        if pbt is None:
+            return
+        trials = batch.all_trials()
+        while all(self._generation + 1 in self._at.get(t.spec.id, {}) or t.status in ENDED for t in trials):
+            if not any(self._generation + 1 in self._at.get(t.spec.id, {}) for t in trials):
+                break
+            self._generation += 1
+            self._exploit(trials, self._generation)
+        for trial in trials:
+            if trial.status in ENDED or trial.status == "interrupted":
+                continue
+            if self._generation + 1 in self._at.get(trial.spec.id, {}):
+                trial.status = "waiting"
+            elif trial.status == "waiting":
+                trial.status = "running"
+
+    def _exploit(self, trials: list[Trial], k: int) -> None:
+        pbt = self.pbt
+        assert pbt is not None
+        at = {t.spec.id: self._at[t.spec.id][k] for t in trials if k in self._at.get(t.spec.id, {})}
+        # In the race: trials that got to this generation and go on after it.
+        racing = [
+            t
+            for t in trials
+            if t.spec.id in at
+            and not (t.status in ENDED and self._last[t.spec.id]["iteration"] == at[t.spec.id]["iteration"])
+        ]
+        values = {t.spec.id: _metric(at[t.spec.id], pbt.metric) for t in racing}
+        sign = -1.0 if pbt.mode == "max" else 1.0
+        ranked = sorted(racing, key=lambda t: (math.isnan(values[t.spec.id]), sign * values[t.spec.id], t.index))
+        m = math.floor(len(ranked) * pbt.quantile + 1e-9)
+        top, bottom = ranked[:m], sorted(ranked[len(ranked) - m :], key=lambda t: t.index) if m else []
+        rng = np.random.default_rng([pbt.seed, k])
+        copied = []
+        for trial in bottom:
+            donor = top[int(rng.integers(m))]
+            factors = {key: pbt.perturb[key][int(rng.integers(len(pbt.perturb[key])))] for key in pbt.perturb}
+            here = at[trial.spec.id]
+            entry = {"generation": k, "iteration": here["iteration"], "env_steps": here["env_steps"]}
+            entry["copied"] = donor.spec.id
+            copied.append({"trial": trial.spec.id, **entry})
+            if trial.generation >= k:
+                continue  # restored from a checkpoint written after it copied
+            if donor.iteration != at[donor.spec.id]["iteration"] or trial.iteration != here["iteration"]:
+                raise UserError(
+                    f"population-based training: generation {k}: trials {trial.spec.id} and {donor.spec.id} are not "
+                    "both at its checkpoint; the run directory lacks the checkpoints that generation needs"
+                )
+            params = _perturbed(donor.params, factors)
+            entry |= {"params": {f"params.{key}": getattr(params, key) for key in _names(factors)}}
+            entry |= {pbt.metric: _json(values[trial.spec.id]), f"copied_{pbt.metric}": _json(values[donor.spec.id])}
+            trial.adopt(donor.algorithm.state_dict(), params, k)
+            trial.lineage.append(entry)
+            self._changed.append(trial)
+        self.decisions.append(
+            {
+                "generation": k,
+                pbt.counter: k * pbt.interval,
+                "ranking": [{"trial": t.spec.id, pbt.metric: _json(values[t.spec.id])} for t in ranked],
+                "copied": copied,
+            }
+        )
+
+    def changed(self) -> list[Trial]:
+        """Trials whose state a decision changed since the last call: to checkpoint before any goes on."""
+        changed, self._changed = self._changed, []
+        return changed
 
     # -- what status shows ---------------------------------------------------------------------
 
@@ -251,6 +333,26 @@ class Adaptive:
         config = max(finite, key=lambda c: (sign * finite[c], -c))
         varied = next(b.varied[b.configurations.index(config)] for b in self.batches if config in b.configurations)
         return {"configuration": config, "config": varied, self.search.spec.objective.metric: finite[config]}
+
+
+def _metric(row: dict[str, Any], metric: str) -> float:
+    value = row.get(metric)
+    return math.nan if value is None else float(value)
+
+
+def _names(factors: dict[str, float]) -> list[str]:
+    return [key.removeprefix("params.") for key in factors]
+
+
+def _perturbed(params: Any, factors: dict[str, float]) -> Any:
+    """`params` with each perturbed key times its factor; a product the params refuse (out of its
+    range) keeps the donor's value."""
+    for key, factor in zip(_names(factors), factors.values()):
+        try:
+            params = type(params).model_validate(params.model_dump() | {key: getattr(params, key) * factor})
+        except ValidationError:
+            continue
+    return params
 
 
 def _json(value: float) -> float | None:

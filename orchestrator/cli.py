@@ -96,6 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         "may change)",
     )
     resume.add_argument("--add-seeds", metavar="SEEDS", help="add trials for these seeds, e.g. 5,6")
+    resume.add_argument(
+        "--continue",
+        dest="go_on",
+        metavar="IDS",
+        help="run these trials that the schedule stopped early to the budget, e.g. c3-s0,c3-s1 (or: stopped, all)",
+    )
     _serving_flags(resume)
 
     status = commands.add_parser("status", help="the trial table of a run directory")
@@ -308,7 +314,7 @@ def _resume(args: argparse.Namespace) -> int:
     _live(args).check()
     rundir = RunDir.open(args.run_dir)
     try:
-        ran, plan = resume.load(rundir, args.override, add_seeds)
+        ran, plan = resume.load(rundir, args.override, add_seeds, args.go_on)
         restorer = resume.Restorer(ran, rundir, _warn)
         adaptive = Adaptive(plan, restorer)
         trials = adaptive.start()

@@ -6,6 +6,7 @@ curves or motion if they shared a recording (rerun#6828):
 
 `curves`, on the sequence timelines `iteration` and `env_steps`:
     trials/returns/<id>      best and mean return per iteration, and any return the algorithm adds
+    trials/lineage/<id>      population-based training: whom the trial copied, when, which params
     trials/internals/<id>    the internals the algorithm's metrics declare (CMA-ES: sigma; PPO: losses, KL, ...)
     trials/tracking/<id>     on tracking tasks: the mean joint-angle, root and end-effector errors of each
                              motion recording (below), at the iteration it was recorded
@@ -210,6 +211,15 @@ class Dashboard:
         self._add(trial)
         self.replay(trial, rows)
 
+    def copied(self, trial: Trial, entry: dict[str, Any]) -> None:
+        """A lineage entry, at the iteration the trial copied at."""
+        self.curves.reset_time()
+        self.curves.set_time("iteration", sequence=entry["iteration"])
+        self.curves.set_time("env_steps", sequence=entry["env_steps"])
+        params = " ".join(f"{key}={value:.4g}" for key, value in entry.get("params", {}).items())
+        text = f"{trial.spec.id} copied {entry['copied']} (generation {entry['generation']}): {params}"
+        self.curves.log(f"trials/lineage/{trial.spec.id}", rr.TextLog(text))
+
     def iteration(self, trial: Trial, row: dict[str, Any]) -> list[wire.Job]:
         """Log a trial's metrics row; ask for its motion when one is due."""
         self._log_row(trial, row)
@@ -225,6 +235,8 @@ class Dashboard:
         for row in rows:
             self._log_row(trial, row)
         self._flush_configs()
+        for entry in trial.lineage:
+            self.copied(trial, entry)
 
     def _log_row(self, trial: Trial, row: dict[str, Any]) -> None:
         self.curves.reset_time()

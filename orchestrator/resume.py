@@ -8,6 +8,7 @@ equals one started with the larger budget or the extra seeds from the beginning.
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Callable
 from typing import Any
 
@@ -16,7 +17,8 @@ import yaml
 import algorithms
 from orchestrator import sweep
 from orchestrator.errors import UserError
-from orchestrator.rundir import SWEEP, RunDir
+from orchestrator.rundir import SWEEP, RunDir, read_summary
+from orchestrator.schedule import _Halving
 from orchestrator.trials import Trial, budget_used, restore_trial, settle_trial, trial_shape
 
 CHANGEABLE = ("budget", "checkpoint", "dashboard", "verify")
@@ -30,8 +32,11 @@ def parse_seeds(text: str) -> list[int]:
     return [int(part) for part in parts]
 
 
-def load(rundir: RunDir, overrides: list[str], add_seeds: list[int]) -> tuple[sweep.Sweep, sweep.Sweep]:
-    """(the sweep as it ran, the sweep to continue)."""
+def load(
+    rundir: RunDir, overrides: list[str], add_seeds: list[int], go_on: str | None = None
+) -> tuple[sweep.Sweep, sweep.Sweep]:
+    """(the sweep as it ran, the sweep to continue). `go_on`: --continue's trial ids (or "stopped":
+    all that the schedule stopped), to run to the budget whatever the milestones decided."""
     for item in overrides:
         key, _ = sweep.parse_override(item)
         if key.split(".")[0] not in CHANGEABLE:
@@ -45,7 +50,31 @@ def load(rundir: RunDir, overrides: list[str], add_seeds: list[int]) -> tuple[sw
     if again := sorted(set(add_seeds) & set(seeds)) or sorted({s for s in add_seeds if add_seeds.count(s) > 1}):
         raise UserError(f"--add-seeds: seed {again[0]} is already in the run or given twice (seeds: {seeds})")
     more = [f"seeds={yaml.safe_dump(seeds + add_seeds, default_flow_style=True).strip()}"] if add_seeds else []
+    if go_on is not None:
+        more.append(f"schedule.continued={json.dumps(_continued(ran, rundir, go_on))}")
     return ran, sweep.load(path, [*overrides, *more])
+
+
+def _continued(ran: sweep.Sweep, rundir: RunDir, go_on: str) -> list[str]:
+    """The schedule's `continued` list with --continue's trials added."""
+    schedule = ran.schedule
+    if not isinstance(schedule, _Halving):
+        raise UserError("--continue: this run has no successive_halving or hyperband schedule that stops trials")
+    rows = {row["id"]: row for row in read_summary(rundir.path)}
+    stopped = [
+        i for i, row in rows.items() if row["status"] == "stopped" and row.get("reason", "").startswith(schedule.type)
+    ]
+    asked = stopped if go_on == "stopped" else [part.strip() for part in go_on.split(",") if part.strip()]
+    for trial in asked:
+        if trial not in stopped:
+            state = rows[trial]["status"] if trial in rows else "not a trial of this run"
+            raise UserError(
+                f"--continue {trial}: expected a trial the schedule stopped ({', '.join(stopped) or 'none'}), "
+                f"got one that is {state}"
+            )
+    if not asked:
+        raise UserError("--continue stopped: the schedule stopped no trial of this run")
+    return list(dict.fromkeys([*schedule.continued, *asked]))
 
 
 class Restorer:

@@ -8,6 +8,7 @@ RUN_DIR/trials/<id>/config.yaml    the trial's resolved config
 RUN_DIR/trials/<id>/metrics.jsonl  one JSON object per iteration
 RUN_DIR/trials/<id>/best_policy.npz  best policy so far: plain numpy arrays, no pickle
 RUN_DIR/trials/<id>/checkpoints/<iteration>.ckpt  the trial's whole state (orchestrator.checkpoints)
+RUN_DIR/trials/<id>/lineage.jsonl  population-based training: whom it copied, when, which params
 RUN_DIR/workers.jsonl              workers let in with other versions (--allow-mixed-versions), and
                                    workers quarantined by spot checks: {worker, event, details, wall_time}
 RUN_DIR/.lock                      held (flock) by the coordinator that owns the directory
@@ -184,6 +185,13 @@ class RunDir:
         write_atomic(folder / f"{iteration:08d}.ckpt", data)
         for old in checkpoint_files(folder)[keep:]:
             old.unlink()
+
+    def write_lineage(self, trial_id: str, lineage: list[dict[str, Any]]) -> None:
+        """Whom the trial copied, when, with which params (population-based training), as of its
+        newest checkpoint."""
+        write_atomic(
+            self.trial_dir(trial_id) / "lineage.jsonl", "".join(json.dumps(e) + "\n" for e in lineage).encode()
+        )
 
     def save_policy(
         self, trial_id: str, name: str, arrays: dict[str, np.ndarray | np.generic], torch_state: Any = None

@@ -1,4 +1,5 @@
-"""Early stopping at fixed budget milestones: successive halving and Hyperband's brackets.
+"""Schedules: early stopping at fixed budget milestones (successive halving, Hyperband's brackets),
+and population-based training.
 
 Decisions are made between the trials of one batch of configurations (a sampled search's batch of
 `parallel`, or all of a grid), at milestones of one budget counter, once every configuration still
@@ -17,7 +18,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PositiveInt, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, field_validator
 
 COUNTERS = ("episodes", "env_steps", "iterations")
 
@@ -28,6 +29,9 @@ class _Halving(BaseModel):
     mode: Literal["max", "min"] = "max"
     milestones: dict[Literal["episodes", "env_steps", "iterations"], list[PositiveInt]]
     keep: float = Field(gt=0, lt=1, description="share of the configurations that go on at each milestone")
+    continued: list[str] = Field(
+        default_factory=list, description="trials that run to the budget whatever is decided (resume --continue)"
+    )
 
     @field_validator("milestones")
     @classmethod
@@ -78,4 +82,51 @@ class Hyperband(_Halving):
         return position % len(self.counter_values)
 
 
-ScheduleSpec = Annotated[SuccessiveHalving | Hyperband, Field(discriminator="type")]
+class Pbt(BaseModel):
+    """Population-based training: every `every` of a budget counter, once all the sweep's running
+    trials have got there, they are ranked by `metric` (at the row where each got there); each of
+    the bottom `quantile` continues from the state of a top-`quantile` trial (its algorithm's
+    state, as a checkpoint holds it), with that trial's params times a factor drawn from
+    `perturb`. Donors and factors are drawn from a generator seeded by (`seed`, the interval's
+    number), in trial order. The trials' own counts, rows and budgets stay their own."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    type: Literal["pbt"]
+    metric: str = "mean_return"
+    mode: Literal["max", "min"] = "max"
+    every: dict[Literal["episodes", "env_steps", "iterations"], PositiveInt]
+    quantile: float = Field(0.25, gt=0, le=0.5, description="share of the population that copies, and that is copied")
+    perturb: dict[str, list[PositiveFloat]] = Field(min_length=1, description="params.KEY: factors, e.g. [0.8, 1.25]")
+    seed: int = Field(0, ge=0)
+
+    @field_validator("every")
+    @classmethod
+    def _one(cls, every: dict[str, int]) -> dict[str, int]:
+        if len(every) != 1:
+            raise ValueError(f"give exactly one of {', '.join(COUNTERS)}, e.g. {{env_steps: 100000}}")
+        return every
+
+    @field_validator("perturb")
+    @classmethod
+    def _factors(cls, perturb: dict[str, list[float]]) -> dict[str, list[float]]:
+        for key, factors in perturb.items():
+            if not key.startswith("params.") or key.count(".") != 1:
+                raise ValueError(f"{key}: only the algorithm's params are perturbed: expected params.KEY")
+            if not factors:
+                raise ValueError(f"{key}: expected at least one factor, e.g. [0.8, 1.25]")
+        return perturb
+
+    @property
+    def counter(self) -> str:
+        return next(iter(self.every))
+
+    @property
+    def row_key(self) -> str:
+        return "iteration" if self.counter == "iterations" else self.counter
+
+    @property
+    def interval(self) -> int:
+        return next(iter(self.every.values()))
+
+
+ScheduleSpec = Annotated[SuccessiveHalving | Hyperband | Pbt, Field(discriminator="type")]

@@ -39,7 +39,7 @@ import algorithms
 from orchestrator import imitation
 from orchestrator.errors import UserError
 from orchestrator.imitation import ImitateConfig
-from orchestrator.schedule import ScheduleSpec
+from orchestrator.schedule import Pbt, ScheduleSpec
 from orchestrator.search import Choice, LogUniform, SearchSpec, Uniform
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import TRACKING_ONLY, LinearPolicy, PolicySpec
@@ -374,15 +374,36 @@ def _check_run_keys(base: SweepFile, report: _Report) -> None:
                 f"{report._where(('schedule', 'metric'), {})}: schedule.metric: {base.algorithm} reports no "
                 f"{base.schedule.metric!r}; expected one of: {', '.join(metrics)}"
             )
-        counter, values = base.schedule.counter, base.schedule.counter_values
-        limit = getattr(base.budget, counter)
-        if limit is not None and values[-1] >= limit:
-            problems.append(
-                f"{report._where(('schedule', 'milestones', counter), {})}: schedule.milestones.{counter}: "
-                f"milestones must come before the budget's {counter}: {limit}, got {values}"
-            )
+        if isinstance(base.schedule, Pbt):
+            problems += _check_pbt(base, base.schedule, report)
+        else:
+            counter, values = base.schedule.counter, base.schedule.counter_values
+            limit = getattr(base.budget, counter)
+            if limit is not None and values[-1] >= limit:
+                problems.append(
+                    f"{report._where(('schedule', 'milestones', counter), {})}: schedule.milestones.{counter}: "
+                    f"milestones must come before the budget's {counter}: {limit}, got {values}"
+                )
     if problems:
         raise UserError("\n".join(problems))
+
+
+def _check_pbt(base: SweepFile, pbt: Pbt, report: _Report) -> list[str]:
+    problems = []
+    if base.search is not None:
+        problems.append(
+            f"{report._where(('schedule', 'type'), {})}: schedule.type: pbt evolves the sweep's own trials; "
+            "give its population as sweep.grid and seeds, not as a search"
+        )
+    taken = algorithms.get(base.algorithm).perturbable
+    for key in pbt.perturb:
+        if key.removeprefix("params.") not in taken:
+            can = f"only {', '.join(f'params.{k}' for k in taken)}" if taken else "none of its params"
+            problems.append(
+                f"{report._where(('schedule', 'perturb', key), {})}: schedule.perturb.{key}: {base.algorithm} "
+                f"can change {can} while a trial runs"
+            )
+    return problems
 
 
 def metric_names(algorithm: str) -> list[str]:
@@ -540,7 +561,7 @@ _UNION_TAGS = {
     "policy": {"linear", "mlp", "open_loop", "feedback"},
     "task": {"id", "imitate"},
     "character": {"humanoid", "file"},
-    "schedule": {"successive_halving", "hyperband"},
+    "schedule": {"successive_halving", "hyperband", "pbt"},
 }
 
 

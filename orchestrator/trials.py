@@ -16,13 +16,14 @@ from there exactly: the iterations after it are computed again, with the same nu
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
-from pydantic import TypeAdapter
+from pydantic import BaseModel, TypeAdapter
 
 import algorithms
 from algorithms.common.interface import Policy, TrialShape
@@ -61,7 +62,10 @@ class Trial:
         self.spec = spec
         self.index = index
         self.info = task_info(spec.task)
+        self.params = spec.params  # the algorithm's: population-based training may change them
         self.algorithm = algorithms.get(spec.config.algorithm).build(spec.params, trial_shape(spec))
+        self.generation = 0  # population-based training's last decision this trial went through
+        self.lineage: list[dict[str, Any]] = []  # whom it copied, when, with which params
         self.status = "pending"
         self.reason: str | None = None
         self.iteration = self.episodes = self.env_steps = 0
@@ -174,10 +178,17 @@ class Trial:
             "last_mean_return": self.last_mean_return,
             "elapsed_s": self.elapsed_s,
             "seconds_per_request": dict(self._seconds_per_request),
+            "params": self.params.model_dump(mode="json"),
+            "generation": self.generation,
+            "lineage": copy.deepcopy(self.lineage),
             "algorithm": self.algorithm.state_dict(),
         }
 
     def restore(self, state: dict[str, Any]) -> None:
+        # Checkpoints of earlier releases hold neither: their params were the spec's.
+        if "params" in state:
+            self._rebuild(type(self.params).model_validate(state["params"]))
+        self.generation, self.lineage = state.get("generation", 0), copy.deepcopy(state.get("lineage", []))
         self.algorithm.load_state_dict(state["algorithm"])
         self.iteration, self.episodes, self.env_steps = state["iteration"], state["episodes"], state["env_steps"]
         self.best_return, self.last_mean_return = state["best_return"], state["last_mean_return"]
@@ -187,6 +198,18 @@ class Trial:
         self.status, self.reason = "pending", None
         if self.iteration:
             self._settle_status()
+
+    def adopt(self, algorithm_state: dict[str, Any], params: BaseModel, generation: int) -> None:
+        """Continue from another trial's algorithm state, with these params (population-based
+        training's exploit and explore); the trial's own counts and rows stay its own."""
+        self._rebuild(params)
+        self.algorithm.load_state_dict(algorithm_state)
+        self.generation = generation
+
+    def _rebuild(self, params: BaseModel) -> None:
+        if params != self.params:
+            self.params = params
+            self.algorithm = algorithms.get(self.spec.config.algorithm).build(params, trial_shape(self.spec))
 
     def checkpoint_meta(self) -> dict[str, Any]:
         """What a checkpoint must match to continue this trial: its id and its config bar the budget
@@ -227,6 +250,8 @@ class Trial:
             "elapsed_s": round(self.elapsed_s, 3),
             "checkpoint": self.checkpoint,
         }
+        if self.lineage:  # population-based training changed its params: what they are now
+            row["params"] = self.lineage[-1]["params"]
         if self.reason is not None:
             row["reason"] = self.reason
         return row
@@ -235,6 +260,9 @@ class Trial:
 class Observer(Protocol):
     def added(self, trial: Trial, rows: list[dict[str, Any]]) -> None:
         """A trial that joined the run while it goes (a search's next batch), with its restored rows."""
+
+    def copied(self, trial: Trial, entry: dict[str, Any]) -> None:
+        """A trial continued from another's state (population-based training): its lineage entry."""
 
     def iteration(self, trial: Trial, row: dict[str, Any]) -> list[wire.Job]:
         """A trial's metrics row, as it goes to metrics.jsonl; returns side jobs to run for it,
@@ -253,6 +281,8 @@ class Conductor(Protocol):
     def iterated(self, trial: Trial, row: dict[str, Any]) -> None: ...
 
     def advance(self) -> list[Trial]: ...
+
+    def changed(self) -> list[Trial]: ...
 
     def summary(self) -> dict[str, Any]: ...
 
@@ -303,6 +333,11 @@ def run_trials(
             for trial in new:
                 if observer is not None:
                     observer.added(trial, conductor.restored[trial.spec.id])
+            for trial in conductor.changed():  # saved before any trial goes on: resume re-makes nothing
+                saved |= _save(trial, trial.state(), rundir, checkpoint)
+                unsaved.pop(trial.spec.id, None)
+                if observer is not None:
+                    observer.copied(trial, trial.lineage[-1])
         for trial in trials:
             if trial.status == "waiting" or not trial.active:
                 saved |= _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
@@ -413,6 +448,8 @@ def _save(trial: Trial, state: dict[str, Any] | None, rundir: RunDir, checkpoint
     rundir.sync_metrics(trial.spec.id)  # the rows a checkpoint covers are on disk before it is
     data = checkpoints.encode(trial.checkpoint_meta() | {"iteration": state["iteration"]}, state)
     rundir.write_checkpoint(trial.spec.id, state["iteration"], data, checkpoint.keep)
+    if state["lineage"]:
+        rundir.write_lineage(trial.spec.id, state["lineage"])
     trial.checkpoint = state["iteration"]
     return True
 

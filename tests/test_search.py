@@ -14,7 +14,8 @@ import yaml
 from orchestrator import sweep
 from orchestrator.errors import UserError
 from orchestrator.search import Search, SearchSpec
-from tests.conftest import FAST_SWEEP, ROOT, read_summary, run_cli
+from tests.conftest import FAST_SWEEP, ROOT, read_metrics, read_summary, run_cli
+from tests.test_dashboard import Recording
 from tests.test_resume import assert_same_results, killed_and_resumed, metrics_rows
 
 SPEC = {
@@ -163,6 +164,22 @@ def test_a_grid_with_halving_stops_the_same_configurations_and_status_shows_them
     status = run_cli("status", str(run_dir))
     assert "configurations: 2 done, 0 running, 4 stopped early" in status.stdout
 
+    # A stopped trial continues like a finished one: to a larger budget, the others as decided.
+    before = read_metrics(run_dir)
+    go_on = next(row["id"] for row in rows if row["status"] == "stopped")
+    refused = run_cli("resume", str(run_dir), "--in-process", "--continue", "c9-s0")
+    assert refused.returncode == 2 and "--continue c9-s0: expected a trial the schedule stopped" in refused.stdout
+    result = run_cli("resume", str(run_dir), "--in-process", "--continue", go_on, "-o", "budget.iterations=8")
+    assert result.returncode == 0, result.stdout + result.stderr
+    after, rows_after = read_metrics(run_dir), {row["id"]: row for row in read_summary(run_dir)}
+    assert rows_after[go_on]["status"] == "finished" and len(after[go_on]) == 8
+    assert after[go_on][: len(before[go_on])] == before[go_on]
+    for row in rows:
+        if row["id"] != go_on:
+            grown = 8 if row["status"] == "finished" else row["iterations"]
+            assert (rows_after[row["id"]]["status"], len(after[row["id"]])) == (row["status"], grown), row
+    assert yaml.safe_load((run_dir / "sweep.yaml").read_text())["schedule"]["continued"] == [go_on]
+
 
 MALFORMED = [
     (
@@ -234,3 +251,107 @@ def test_the_cli_refuses_a_malformed_search_with_exit_2_naming_the_line(tmp_path
     assert result.returncode == 2
     assert f"sweep.yaml:{line}: search.space.params.sigma0: expected one distribution" in result.stdout, result.stdout
     assert "Traceback" not in result.stdout + result.stderr and not (tmp_path / "run").exists()
+
+
+PBT = {
+    "name": "pbt",
+    "algorithm": "ppo",
+    "task": "InvertedPendulum-v5",
+    "policy": {"type": "mlp", "hidden": [16]},
+    "seeds": [0, 1, 2, 3],
+    "budget": {"iterations": 7},
+    "params": {"frames_per_batch": 256, "num_envs": 2, "epochs": 2, "entropy_coef": 0.01, "anneal_lr": False},
+    "checkpoint": {"every": 5},
+    "schedule": {
+        "type": "pbt",
+        "metric": "mean_return",
+        "every": {"iterations": 2},
+        "quantile": 0.25,
+        "perturb": {"params.lr": [0.8, 1.25], "params.entropy_coef": [0.5, 2.0]},
+    },
+}
+
+
+def _lineage(run_dir) -> dict[str, list[dict]]:
+    return {
+        folder.name: [json.loads(line) for line in (folder / "lineage.jsonl").read_text().splitlines()]
+        for folder in sorted((run_dir / "trials").iterdir())
+        if (folder / "lineage.jsonl").exists()
+    }
+
+
+def test_pbt_gives_the_same_lineage_and_numbers_on_1_and_2_workers_and_after_kill_9(tmp_path):
+    path = _write(tmp_path, PBT)
+    one = tmp_path / "one"
+    result = run_cli("run", str(path), "--workers", "1", "--run-dir", str(one))
+    assert result.returncode == 0, result.stdout + result.stderr
+    lineage = _lineage(one)
+    decisions = _search_block(one)["decisions"]
+    # generations at iterations 2, 4 and 6, each the worst of four copying one of the best
+    assert [d["generation"] for d in decisions] == [1, 2, 3]
+    assert all(len(d["copied"]) == 1 for d in decisions)
+    entries = [entry for trial in lineage.values() for entry in trial]
+    assert sorted(e["iteration"] for e in entries) == [2, 4, 6]
+    for decision in decisions:
+        [copy] = decision["copied"]
+        assert copy["trial"] == decision["ranking"][-1]["trial"] and copy["copied"] == decision["ranking"][0]["trial"]
+    for trial, entries in lineage.items():
+        for entry in entries:
+            assert entry["copied"] != trial and set(entry["params"]) == {"params.lr", "params.entropy_coef"}
+            ratio = entry["params"]["params.entropy_coef"] / 0.01
+            assert any(abs(ratio - r) < 1e-9 for r in (0.5, 2.0, 0.25, 1.0, 4.0)), entry
+        summary_row = next(row for row in read_summary(one) if row["id"] == trial)
+        assert summary_row["params"] == entries[-1]["params"]
+    curves = Recording(one / "dashboard" / "curves-0.rrd")
+    for trial, entries in lineage.items():
+        texts = [text[0] for text in curves.columns[f"/trials/lineage/{trial}:TextLog:text"]]
+        assert len(texts) == len(entries), texts
+        for text, e in zip(texts, entries):
+            assert text.startswith(f"{trial} copied {e['copied']} (generation {e['generation']}): params.lr="), text
+        assert curves.columns[f"/trials/lineage/{trial}:iteration"] == [e["iteration"] for e in entries]
+
+    killed = tmp_path / "killed"
+    first_copy = f"{decisions[0]['copied'][0]['trial']}"
+    kill_points = [
+        lambda: (killed / "trials" / first_copy / "lineage.jsonl").exists(),  # just after the first copy
+        lambda: metrics_rows(killed, "c0-s3") >= 5,
+    ]
+    returncode, output = killed_and_resumed(path, killed, kill_points, workers=2)
+    assert returncode == 0, output
+    assert_same_results(killed, one)
+    assert _lineage(killed) == lineage
+    assert _search_block(killed)["decisions"] == decisions
+
+
+PBT_MALFORMED = [
+    (
+        {"perturb": {"params.epochs": [0.8, 1.25]}},
+        ["schedule.perturb.params.epochs", "only params.lr, params.entropy_coef"],
+    ),
+    ({"perturb": {"lr": [0.8]}}, ["schedule.perturb", "expected params.KEY"]),
+    ({"perturb": {"params.lr": [0.0]}}, ["schedule.perturb.params.lr", "greater than 0"]),
+    ({"every": {"iterations": 2, "env_steps": 100}}, ["schedule.every", "exactly one"]),
+    ({"quantile": 0.7}, ["schedule.quantile", "less than or equal to 0.5"]),
+    ({"metric": "reward"}, ["schedule.metric", "reports no 'reward'"]),
+]
+
+
+@pytest.mark.parametrize("change,fragments", PBT_MALFORMED, ids=[json.dumps(c)[:60] for c, _ in PBT_MALFORMED])
+def test_malformed_pbt_blocks_are_one_precise_message(tmp_path, change, fragments):
+    path = _write(tmp_path, {**PBT, "schedule": {**PBT["schedule"], **change}})
+    with pytest.raises(UserError) as caught:
+        sweep.load(path)
+    message = str(caught.value)
+    assert f"{path}:" in message, message
+    for fragment in fragments:
+        assert fragment in message, message
+
+
+def test_pbt_is_refused_for_an_algorithm_that_cannot_change_params_mid_trial_and_with_a_search(tmp_path):
+    cma = {**SEARCH, "schedule": {**PBT["schedule"], "perturb": {"params.sigma0": [0.8, 1.25]}}}
+    with pytest.raises(UserError) as caught:
+        sweep.load(_write(tmp_path, cma))
+    assert "pbt evolves the sweep's own trials" in str(caught.value)
+    assert "schedule.perturb.params.sigma0: cma_es can change none of its params while a trial runs" in str(
+        caught.value
+    )
