@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from docs import tracking_results  # noqa: E402
+from docs import search_results, tracking_results  # noqa: E402
 
 # Thresholds of Mania et al. (2018), Table 1, for the tasks we compare on.
 THRESHOLDS = {"Swimmer-v5": 325.0, "Hopper-v5": 3000.0}
@@ -62,6 +62,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("results.md"))
+    parser.add_argument("--searches", type=Path, help="the OUT_DIR of `docs/search_results.py run`")
     args = parser.parse_args()
     by_task: dict[str, list[dict]] = defaultdict(list)
     tracking = []
@@ -75,7 +76,10 @@ def main() -> None:
     lines = [
         "# Learning results",
         "",
-        "Made by `python docs/results.py " + " ".join(str(p) for p in args.runs) + "` (do not edit by hand),",
+        "Made by `python docs/results.py "
+        + " ".join(str(p) for p in args.runs)
+        + (f" --searches {args.searches}" if args.searches else "")
+        + "` (do not edit by hand),",
         "from run directories of `choreograph run experiments/<name>.yaml` with the sweep files named below.",
         "",
         "A cell is the number of episodes a trial had run when its `best_return` first reached the",
@@ -137,6 +141,8 @@ def main() -> None:
         lines += [f"![best return against episodes on {task}]({picture.name})", ""]
     if tracking:
         lines += tracking_results.sections(tracking, args.out.parent)
+    if args.searches:
+        lines += search_results.section(args.searches, args.out.parent)
     args.out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
 

@@ -67,7 +67,7 @@ class Adaptive:
         return len(self.batches[0].configurations) if self.search is None else self.search.spec.trials
 
     def start(self) -> list[Trial]:
-        """The first batch's trials; then as `advance`."""
+        """The first batch's trials, and every decision due (on resume: all that were made)."""
         if self.search is None:
             by_config: dict[int, list[TrialSpec]] = {}
             for spec in self.sweep.trials:
@@ -75,7 +75,8 @@ class Adaptive:
             self._open([*by_config], [specs[0].varied for specs in by_config.values()], list(by_config.values()))
         else:
             self._draw()
-        return [*self.trials, *self.advance()]
+        self.advance()
+        return self.trials
 
     def iterated(self, trial: Trial, row: dict[str, Any]) -> None:
         """A trial's new metrics row."""
@@ -130,17 +131,32 @@ class Adaptive:
         return added
 
     def _tell(self, batch: Batch) -> None:
+        """The batch's objectives, to the search if there is one, and to the best so far."""
         batch.told = True
-        if self.search is None:
-            return
-        objectives = [
-            self.search.objective([self._last.get(t.spec.id) for t in batch.trials[c]]) for c in batch.configurations
-        ]
+        objectives = [self._objective(c, batch) for c in batch.configurations]
         pruned = [c in batch.cut for c in batch.configurations]
-        self.search.tell(objectives, pruned)
+        if self.search is not None:
+            self.search.tell(objectives, pruned)
         for c, value, cut in zip(batch.configurations, objectives, pruned):
             if not cut:
                 self._objectives[c] = value
+
+    def _objective(self, config: int, batch: Batch) -> float:
+        """A search's objective; without one, the schedule's metric in the trials' last rows, mean over seeds."""
+        rows = [self._last.get(t.spec.id) for t in batch.trials[config]]
+        if self.search is not None:
+            return self.search.objective(rows)
+        values = [_metric(row, self._judged_by[0]) for row in rows if row is not None]
+        finite = [v for v in values if math.isfinite(v)]
+        return math.fsum(finite) / len(finite) if finite else math.nan
+
+    @property
+    def _judged_by(self) -> tuple[str, str]:
+        """(metric, mode) of the best so far."""
+        if self.search is not None:
+            return self.search.spec.objective.metric, self.search.spec.objective.mode
+        schedule = self.schedule or self.pbt
+        return (schedule.metric, schedule.mode) if schedule is not None else ("best_return", "max")
 
     # -- milestones ----------------------------------------------------------------------------
 
@@ -301,8 +317,10 @@ class Adaptive:
 
     # -- what status shows ---------------------------------------------------------------------
 
-    def summary(self) -> dict[str, Any]:
-        """Configurations by state, the best so far, and every milestone decision."""
+    def summary(self) -> dict[str, Any] | None:
+        """Configurations by state, the best so far, and every decision (None for a plain sweep)."""
+        if self.search is None and self.schedule is None and self.pbt is None:
+            return None
         states = {"done": 0, "running": 0, "stopped": 0, "failed": 0}
         for batch in self.batches:
             for config in batch.configurations:
@@ -324,15 +342,14 @@ class Adaptive:
         return out
 
     def _best(self) -> dict[str, Any] | None:
-        if self.search is None:
-            return None
         finite = {c: v for c, v in self._objectives.items() if math.isfinite(v)}
         if not finite:
             return None
-        sign = 1.0 if self.search.spec.objective.mode == "max" else -1.0
+        metric, mode = self._judged_by
+        sign = 1.0 if mode == "max" else -1.0
         config = max(finite, key=lambda c: (sign * finite[c], -c))
         varied = next(b.varied[b.configurations.index(config)] for b in self.batches if config in b.configurations)
-        return {"configuration": config, "config": varied, self.search.spec.objective.metric: finite[config]}
+        return {"configuration": config, "config": varied, "metric": metric, "value": finite[config]}
 
 
 def _metric(row: dict[str, Any], metric: str) -> float:

@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         "--continue",
         dest="go_on",
         metavar="IDS",
-        help="run these trials that the schedule stopped early to the budget, e.g. c3-s0,c3-s1 (or: stopped, all)",
+        help="run trials the schedule stopped early on to the budget, e.g. c3-s0,c3-s1 (stopped: all of them)",
     )
     _serving_flags(resume)
 
@@ -488,7 +488,7 @@ def _drive(what, adaptive, plan, rundir, serving: _Zenoh | _InProcess, args, sto
         rundir.close()
     rows = [t.summary() for t in trials]
     console.print(summary_table(rows))
-    for line in search_lines(adaptive.summary() if plan.search or plan.schedule else None):
+    for line in search_lines(adaptive.summary()):
         console.print(line, highlight=False)
     console.print(f"results: {rundir.path} (summary.json, trials/<id>/metrics.jsonl, best_policy.npz)", highlight=False)
     if reason is not None:

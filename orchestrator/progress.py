@@ -120,8 +120,8 @@ def search_lines(search: dict[str, Any] | None) -> list[str]:
     ]
     best = search.get("best")
     if isinstance(best, dict):
-        metric = next((k for k in best if k not in ("configuration", "config")), None)
         config = " ".join(f"{k}={_value(v)}" for k, v in best.get("config", {}).items())
-        value = best.get(metric) if metric else None
-        lines.append(f"best so far: c{best.get('configuration')} ({config}), {metric} {_fmt(value)}")
+        lines.append(
+            f"best so far: c{best.get('configuration')} ({config}), {best.get('metric')} {_fmt(best.get('value'))}"
+        )
     return lines

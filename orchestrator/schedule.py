@@ -16,18 +16,37 @@ is plain successive halving; the last one decides only at the last milestone).
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from collections.abc import Mapping
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, field_validator
 
 COUNTERS = ("episodes", "env_steps", "iterations")
+Counter = Literal["episodes", "env_steps", "iterations"]
 
 
-class _Halving(BaseModel):
+class _Counted(BaseModel):
+    """A schedule whose decisions fall at values of one budget counter."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+    def _by_counter(self) -> Mapping[Counter, Any]:
+        raise NotImplementedError
+
+    @property
+    def counter(self) -> str:
+        return next(iter(self._by_counter()))
+
+    @property
+    def row_key(self) -> str:
+        """The counter's name in a metrics row."""
+        return "iteration" if self.counter == "iterations" else self.counter
+
+
+class _Halving(_Counted):
     metric: str
     mode: Literal["max", "min"] = "max"
-    milestones: dict[Literal["episodes", "env_steps", "iterations"], list[PositiveInt]]
+    milestones: dict[Counter, list[PositiveInt]]
     keep: float = Field(gt=0, lt=1, description="share of the configurations that go on at each milestone")
     continued: list[str] = Field(
         default_factory=list, description="trials that run to the budget whatever is decided (resume --continue)"
@@ -43,14 +62,8 @@ class _Halving(BaseModel):
             raise ValueError(f"{counter}: expected increasing values, got {values}")
         return milestones
 
-    @property
-    def counter(self) -> str:
-        return next(iter(self.milestones))
-
-    @property
-    def row_key(self) -> str:
-        """The counter's name in a metrics row."""
-        return "iteration" if self.counter == "iterations" else self.counter
+    def _by_counter(self) -> Mapping[Counter, Any]:
+        return self.milestones
 
     @property
     def counter_values(self) -> list[int]:
@@ -82,7 +95,7 @@ class Hyperband(_Halving):
         return position % len(self.counter_values)
 
 
-class Pbt(BaseModel):
+class Pbt(_Counted):
     """Population-based training: every `every` of a budget counter, once all the sweep's running
     trials have got there, they are ranked by `metric` (at the row where each got there); each of
     the bottom `quantile` continues from the state of a top-`quantile` trial (its algorithm's
@@ -90,11 +103,10 @@ class Pbt(BaseModel):
     `perturb`. Donors and factors are drawn from a generator seeded by (`seed`, the interval's
     number), in trial order. The trials' own counts, rows and budgets stay their own."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     type: Literal["pbt"]
     metric: str = "mean_return"
     mode: Literal["max", "min"] = "max"
-    every: dict[Literal["episodes", "env_steps", "iterations"], PositiveInt]
+    every: dict[Counter, PositiveInt]
     quantile: float = Field(0.25, gt=0, le=0.5, description="share of the population that copies, and that is copied")
     perturb: dict[str, list[PositiveFloat]] = Field(min_length=1, description="params.KEY: factors, e.g. [0.8, 1.25]")
     seed: int = Field(0, ge=0)
@@ -116,13 +128,8 @@ class Pbt(BaseModel):
                 raise ValueError(f"{key}: expected at least one factor, e.g. [0.8, 1.25]")
         return perturb
 
-    @property
-    def counter(self) -> str:
-        return next(iter(self.every))
-
-    @property
-    def row_key(self) -> str:
-        return "iteration" if self.counter == "iterations" else self.counter
+    def _by_counter(self) -> Mapping[Counter, Any]:
+        return self.every
 
     @property
     def interval(self) -> int:

@@ -101,6 +101,8 @@ class SearchSpec(_Strict):
     trials: int = Field(ge=1)  # configurations, each run for every seed
     parallel: int = Field(1, ge=1)  # configurations running at once
     seed: int = Field(0, ge=0)
+    # TPE: configurations drawn at random before it models the results (Optuna's n_startup_trials).
+    startup: int = Field(10, ge=1)
     space: dict[str, Distribution] = Field(min_length=1)
     objective: Objective
 
@@ -125,7 +127,7 @@ class Search:
         self.spec = spec
         self._space = {key: _optuna(dist) for key, dist in spec.space.items()}
         sampler = (
-            optuna.samplers.TPESampler(seed=spec.seed)
+            optuna.samplers.TPESampler(seed=spec.seed, n_startup_trials=spec.startup)
             if spec.sampler == "tpe"
             else optuna.samplers.RandomSampler(seed=spec.seed)
         )

@@ -185,7 +185,7 @@ class Trial:
         }
 
     def restore(self, state: dict[str, Any]) -> None:
-        # Checkpoints of earlier releases hold neither: their params were the spec's.
+        # Checkpoints of earlier releases hold none of these: their params were the spec's.
         if "params" in state:
             self._rebuild(type(self.params).model_validate(state["params"]))
         self.generation, self.lineage = state.get("generation", 0), copy.deepcopy(state.get("lineage", []))
@@ -284,7 +284,7 @@ class Conductor(Protocol):
 
     def changed(self) -> list[Trial]: ...
 
-    def summary(self) -> dict[str, Any]: ...
+    def summary(self) -> dict[str, Any] | None: ...
 
 
 def budget_used(budget: Budget, iteration: int, episodes: int, env_steps: int) -> float:

@@ -32,7 +32,9 @@ def test_a_sweep_learns_and_leaves_a_complete_run_directory(sweep_file, tmp_path
     assert result.returncode == 0, result.stdout + result.stderr
     assert "best return" in result.stdout and str(run_dir) in result.stdout
 
-    summary = json.loads((run_dir / "summary.json").read_text())["trials"]
+    whole = json.loads((run_dir / "summary.json").read_text())
+    assert set(whole) == {"trials"}  # no "search": a grid without a schedule
+    summary = whole["trials"]
     assert [row["id"] for row in summary] == ["c0-s0", "c0-s1", "c1-s0", "c1-s1"]
     metrics = read_metrics(run_dir, drop_clock=False)
     for row in summary:

@@ -9,11 +9,13 @@ import subprocess
 import sys
 
 import pytest
+import torch
 import yaml
 
 from orchestrator import sweep
 from orchestrator.errors import UserError
 from orchestrator.search import Search, SearchSpec
+from orchestrator.trials import Trial
 from tests.conftest import FAST_SWEEP, ROOT, read_metrics, read_summary, run_cli
 from tests.test_dashboard import Recording
 from tests.test_resume import assert_same_results, killed_and_resumed, metrics_rows
@@ -78,6 +80,29 @@ def test_a_search_draws_the_same_configurations_in_another_process(sampler):
     assert other.stdout.strip() == repr(batches)
 
 
+def test_tpe_draws_at_random_for_its_startup_then_models_and_learns_of_pruned_configurations():
+    spec = {
+        **SPEC,
+        "trials": 9,
+        "parallel": 3,
+        "space": {**SPEC["space"], "policy.hidden": {"choice": [[8], [16, 16]]}},
+    }
+    random, tpe = (Search(SearchSpec.model_validate(spec | {"sampler": s, "startup": 6})) for s in ("random", "tpe"))
+    drawn = {"random": [], "tpe": []}
+    for _ in range(3):
+        for name, search in (("random", random), ("tpe", tpe)):
+            batch = search.ask()
+            drawn[name].append(batch)
+            for position, config in enumerate(batch):
+                search.report(position, _score(config), step=200)
+            search.tell([_score(c) for c in batch], [position == 0 for position in range(len(batch))])
+    assert drawn["tpe"][:2] == drawn["random"][:2]  # the startup: the same seeded random draws
+    assert drawn["tpe"][2] != drawn["random"][2]
+    assert all(c["policy.hidden"] in ([8], [16, 16]) for batch in drawn["tpe"] for c in batch)
+    pruned = [t for t in tpe._study.trials if t.state.name == "PRUNED"]
+    assert len(pruned) == 3 and all(t.intermediate_values.keys() == {200} for t in pruned)
+
+
 def _write(tmp_path, keys: dict, name: str = "sweep.yaml"):
     path = tmp_path / name
     path.write_text(yaml.safe_dump(keys, sort_keys=False))
@@ -88,11 +113,16 @@ def _search_block(run_dir) -> dict:
     return json.loads((run_dir / "summary.json").read_text())["search"]
 
 
-def test_a_sampled_search_with_halving_is_the_same_on_1_and_3_workers_and_after_kill_9(tmp_path):
-    path = _write(tmp_path, SEARCH)
-    one = tmp_path / "one"
+def _on_one_worker(tmp_path, keys: dict):
+    """The sweep file, and the run directory of its run on one worker."""
+    path, one = _write(tmp_path, keys), tmp_path / "one"
     result = run_cli("run", str(path), "--workers", "1", "--run-dir", str(one))
     assert result.returncode == 0, result.stdout + result.stderr
+    return path, one
+
+
+def test_a_sampled_search_with_halving_is_the_same_on_1_and_3_workers_and_after_kill_9(tmp_path):
+    path, one = _on_one_worker(tmp_path, SEARCH)
     search = _search_block(one)
     assert (search["configurations"], search["done"], search["stopped"], search["running"]) == (6, 2, 4, 0)
     # keep 0.5 of 3 is 1, then 1 of 1, in each of the two batches
@@ -115,6 +145,13 @@ def test_a_sampled_search_with_halving_is_the_same_on_1_and_3_workers_and_after_
     status = run_cli("status", str(killed))
     assert "configurations: 2 done, 0 running, 4 stopped early, 0 failed, of 6" in status.stdout, status.stdout
     assert f"best so far: c{search['best']['configuration']}" in status.stdout
+
+    # A resume whose sampler draws otherwise than the run did (another Optuna) is refused.
+    summary = json.loads((one / "summary.json").read_text())
+    summary["search"]["drawn"][4]["params.sigma0"] *= 1.5
+    (one / "summary.json").write_text(json.dumps(summary))
+    refused = run_cli("resume", str(one), "--in-process")
+    assert refused.returncode == 2 and "configuration 4: the search drew" in refused.stdout, refused.stdout
 
 
 def test_hyperband_brackets_decide_from_their_own_milestone_on(tmp_path):
@@ -153,8 +190,8 @@ def test_a_grid_with_halving_stops_the_same_configurations_and_status_shows_them
     assert result.returncode == 0, result.stdout + result.stderr
     [decision] = _search_block(run_dir)["decisions"]
     assert len(decision["ranking"]) == 6 and len(decision["kept"]) == 2
-    values = [entry["best_return"] for entry in decision["ranking"]]
-    assert values == sorted(values, reverse=True)
+    order = [(-entry["best_return"], entry["configuration"]) for entry in decision["ranking"]]
+    assert order == sorted(order)  # ties to the lower configuration number
     rows = read_summary(run_dir)
     for row in rows:
         config = int(row["id"].split("-")[0][1:])
@@ -163,6 +200,10 @@ def test_a_grid_with_halving_stops_the_same_configurations_and_status_shows_them
             assert row["episodes"] >= 16 and row["iterations"] < 6
     status = run_cli("status", str(run_dir))
     assert "configurations: 2 done, 0 running, 4 stopped early" in status.stdout
+    best = max(
+        decision["kept"], key=lambda c: (sum(r["best_return"] for r in rows if r["id"].startswith(f"c{c}-")), -c)
+    )
+    assert f"best so far: c{best} " in status.stdout, status.stdout
 
     # A stopped trial continues like a finished one: to a larger budget, the others as decided.
     before = read_metrics(run_dir)
@@ -231,17 +272,6 @@ MALFORMED = [
 ]
 
 
-@pytest.mark.parametrize("change,fragments", MALFORMED, ids=[json.dumps(c)[:60] for c, _ in MALFORMED])
-def test_malformed_search_and_schedule_blocks_are_one_precise_message(tmp_path, change, fragments):
-    path = _write(tmp_path, {**SEARCH, **change})
-    with pytest.raises(UserError) as caught:
-        sweep.load(path)
-    message = str(caught.value)
-    assert f"{path}:" in message, message
-    for fragment in fragments:
-        assert fragment in message, message
-
-
 def test_the_cli_refuses_a_malformed_search_with_exit_2_naming_the_line(tmp_path):
     text = yaml.safe_dump(SEARCH, sort_keys=False).replace("log_uniform", "lognormal")
     path = tmp_path / "sweep.yaml"
@@ -281,10 +311,7 @@ def _lineage(run_dir) -> dict[str, list[dict]]:
 
 
 def test_pbt_gives_the_same_lineage_and_numbers_on_1_and_2_workers_and_after_kill_9(tmp_path):
-    path = _write(tmp_path, PBT)
-    one = tmp_path / "one"
-    result = run_cli("run", str(path), "--workers", "1", "--run-dir", str(one))
-    assert result.returncode == 0, result.stdout + result.stderr
+    path, one = _on_one_worker(tmp_path, PBT)
     lineage = _lineage(one)
     decisions = _search_block(one)["decisions"]
     # generations at iterations 2, 4 and 6, each the worst of four copying one of the best
@@ -298,6 +325,7 @@ def test_pbt_gives_the_same_lineage_and_numbers_on_1_and_2_workers_and_after_kil
     for trial, entries in lineage.items():
         for entry in entries:
             assert entry["copied"] != trial and set(entry["params"]) == {"params.lr", "params.entropy_coef"}
+            assert {"mean_return", "copied_mean_return"} <= set(entry)
             ratio = entry["params"]["params.entropy_coef"] / 0.01
             assert any(abs(ratio - r) < 1e-9 for r in (0.5, 2.0, 0.25, 1.0, 4.0)), entry
         summary_row = next(row for row in read_summary(one) if row["id"] == trial)
@@ -336,9 +364,15 @@ PBT_MALFORMED = [
 ]
 
 
-@pytest.mark.parametrize("change,fragments", PBT_MALFORMED, ids=[json.dumps(c)[:60] for c, _ in PBT_MALFORMED])
-def test_malformed_pbt_blocks_are_one_precise_message(tmp_path, change, fragments):
-    path = _write(tmp_path, {**PBT, "schedule": {**PBT["schedule"], **change}})
+# Each: the whole sweep file, what was changed (the test's id), the fragments of the one message.
+BAD = [({**SEARCH, **change}, change, fragments) for change, fragments in MALFORMED] + [
+    ({**PBT, "schedule": {**PBT["schedule"], **change}}, change, fragments) for change, fragments in PBT_MALFORMED
+]
+
+
+@pytest.mark.parametrize("keys,change,fragments", BAD, ids=[json.dumps(change)[:60] for _, change, _ in BAD])
+def test_malformed_search_and_schedule_blocks_are_one_precise_message(tmp_path, keys, change, fragments):
+    path = _write(tmp_path, keys)
     with pytest.raises(UserError) as caught:
         sweep.load(path)
     message = str(caught.value)
@@ -355,3 +389,18 @@ def test_pbt_is_refused_for_an_algorithm_that_cannot_change_params_mid_trial_and
     assert "schedule.perturb.params.sigma0: cma_es can change none of its params while a trial runs" in str(
         caught.value
     )
+
+
+def test_a_trial_that_copies_another_goes_on_with_its_own_perturbed_params(tmp_path):
+    first, second = sweep.load(_write(tmp_path, {**PBT, "seeds": [0, 1]})).trials
+    donor, trial = Trial(first, 0), Trial(second, 1)
+    params = trial.params.model_copy(update={"lr": 1e-3, "entropy_coef": 0.05})
+    trial.adopt(donor.algorithm.state_dict(), params, generation=1)
+    assert trial.algorithm.optimizer.param_groups[0]["lr"] == 1e-3
+    assert float(trial.algorithm.loss.entropy_coeff) == pytest.approx(0.05)
+    weights = [p.detach().clone() for p in donor.algorithm.loss.parameters()]
+    assert all(torch.equal(a, b) for a, b in zip(weights, trial.algorithm.loss.parameters()))
+    restored = Trial(second, 1)
+    restored.restore(trial.state())
+    assert restored.params == params and restored.generation == 1
+    assert restored.algorithm.optimizer.param_groups[0]["lr"] == 1e-3

@@ -142,4 +142,5 @@ SHIPPED = sorted(p for p in (ROOT / "experiments").glob("*.yaml") if p.name != "
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_shipped_sweep_files_are_valid(path):
-    assert sweep.load(path).trials
+    plan = sweep.load(path)
+    assert plan.trials or plan.search is not None  # a search draws its trials as it runs
