@@ -43,6 +43,7 @@ from algorithms.common.interface import (
     internal,
     reported,
     returns,
+    timing,
 )
 from algorithms.common.normalizer import ObsNormalizer
 from workers.contract.kinds import Collect, Collected, Evaluate, Evaluated, SlotState
@@ -102,7 +103,7 @@ class PpoMetrics(Metrics):
     approx_kl: float = internal("approximate KL divergence between the old and the new policy")
     clip_fraction: float = internal("fraction of samples whose ratio was clipped")
     explained_variance: float = internal("1 - Var(value target - value) / Var(value target) after the update")
-    update_fps: float = reported("frames per second of the update alone")
+    update_fps: float = timing("frames per second of the update alone")
     eval_return: float | None = returns("mean return of the evaluation episodes (null when none ran)")
 
 

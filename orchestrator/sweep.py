@@ -409,7 +409,7 @@ def _check_pbt(base: SweepFile, pbt: Pbt, report: _Report) -> list[str]:
 def metric_names(algorithm: str) -> list[str]:
     """The metrics of a trial's rows that a search or a schedule may judge by (not timings: they
     differ between runs)."""
-    fields = [f.name for f in dataclasses.fields(algorithms.get(algorithm).metrics)]
+    fields = [f.name for f in dataclasses.fields(algorithms.get(algorithm).metrics) if not f.metadata.get("timing")]
     return ["iteration", "episodes", "env_steps", *(name for name in fields if name not in ("episodes", "env_steps"))]
 
 

@@ -361,6 +361,7 @@ PBT_MALFORMED = [
     ({"every": {"iterations": 2, "env_steps": 100}}, ["schedule.every", "exactly one"]),
     ({"quantile": 0.7}, ["schedule.quantile", "less than or equal to 0.5"]),
     ({"metric": "reward"}, ["schedule.metric", "reports no 'reward'"]),
+    ({"metric": "update_fps"}, ["schedule.metric", "reports no 'update_fps'", "mean_return"]),  # a timing
 ]
 
 

@@ -62,6 +62,12 @@ def reported(description: str) -> Any:
     return field(metadata={"description": description})
 
 
+def timing(description: str) -> Any:
+    """A measurement of time: in metrics.jsonl only, and never judged by a search or a schedule
+    (it differs between runs)."""
+    return field(metadata={"description": description, "timing": True})
+
+
 @dataclass(frozen=True)
 class Metrics:
     """What every trial reports of an iteration; an algorithm's subclass adds its own fields
