@@ -8,8 +8,9 @@ finished first. A configuration that early stopping ended is told as pruned, wit
 had at its milestones.
 
 On resume the same calls are made again from the trials' checkpointed rows, so the sampler comes
-back where it was. (A seeded sampler's generator cannot be put back where it was, and Optuna's own
-`add_trial` does not advance it: re-inserting finished trials would draw other configurations.)
+back where it was. (Optuna offers no way to put a seeded sampler's generator back where it was,
+and its `add_trial` does not advance it: re-inserting finished trials would draw other
+configurations.)
 """
 
 from __future__ import annotations
