@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from orchestrator.errors import UserError
-from orchestrator.schedule import Pbt, _Halving
+from orchestrator.schedule import Halving, Pbt
 from orchestrator.search import Search
 from orchestrator.sweep import Sweep, TrialSpec
 from orchestrator.trials import Trial
@@ -48,7 +48,7 @@ class Adaptive:
     def __init__(self, sweep: Sweep, make_trial: MakeTrial):
         self.sweep = sweep
         self.search = Search(sweep.search) if sweep.search is not None else None
-        self.schedule = sweep.schedule if isinstance(sweep.schedule, _Halving) else None
+        self.schedule = sweep.schedule if isinstance(sweep.schedule, Halving) else None
         self.pbt = sweep.schedule if isinstance(sweep.schedule, Pbt) else None
         self._generation = 0  # population-based training's last decision
         self.make_trial = make_trial

@@ -18,7 +18,7 @@ import algorithms
 from orchestrator import sweep
 from orchestrator.errors import UserError
 from orchestrator.rundir import SWEEP, RunDir, read_summary
-from orchestrator.schedule import _Halving
+from orchestrator.schedule import Halving
 from orchestrator.trials import Trial, budget_used, restore_trial, settle_trial, trial_shape
 
 CHANGEABLE = ("budget", "checkpoint", "dashboard", "verify")
@@ -58,7 +58,7 @@ def load(
 def _continued(ran: sweep.Sweep, rundir: RunDir, go_on: str) -> list[str]:
     """The schedule's `continued` list with --continue's trials added."""
     schedule = ran.schedule
-    if not isinstance(schedule, _Halving):
+    if not isinstance(schedule, Halving):
         raise UserError("--continue: this run has no successive_halving or hyperband schedule that stops trials")
     rows = {row["id"]: row for row in read_summary(rundir.path)}
     stopped = [

@@ -43,7 +43,7 @@ class _Counted(BaseModel):
         return "iteration" if self.counter == "iterations" else self.counter
 
 
-class _Halving(_Counted):
+class Halving(_Counted):
     metric: str
     mode: Literal["max", "min"] = "max"
     milestones: dict[Counter, list[PositiveInt]]
@@ -81,11 +81,11 @@ class _Halving(_Counted):
         return max(1, math.floor(ranked * self.keep + 1e-9))
 
 
-class SuccessiveHalving(_Halving):
+class SuccessiveHalving(Halving):
     type: Literal["successive_halving"]
 
 
-class Hyperband(_Halving):
+class Hyperband(Halving):
     type: Literal["hyperband"]
 
     def first_decision(self, position: int) -> int:

@@ -254,18 +254,20 @@ def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
         return _configuration(raw, index, varied, base.seeds, path, report, origins)
 
     _check_run_keys(base, report)
-    trials, problems = [], []
+    trials, tasks, problems = [], [], []
     if base.search is None:
         for index, varied in enumerate(_combinations(base.sweep)):
             specs, found = configure(index, varied)
             trials += specs
             problems += found
+        tasks = [spec.task for spec in trials]
     else:
         for varied in _search_points(base.search):
-            problems += configure(0, varied)[1]
+            specs, found = configure(0, varied)
+            tasks = tasks or [spec.task for spec in specs[:1]]  # a search cannot vary the task
+            problems += found
     if problems:
         raise UserError("\n".join(dict.fromkeys(problems)))
-    tasks = [spec.task for spec in trials] or [configure(0, next(_search_points(base.search)))[0][0].task]
 
     def configure_drawn(index: int, varied: dict[str, Any]) -> list[TrialSpec]:
         specs, found = configure(index, varied)
