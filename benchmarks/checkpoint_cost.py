@@ -29,7 +29,7 @@ from orchestrator.rundir import RunDir, latest_checkpoint  # noqa: E402
 from orchestrator.trials import Trial  # noqa: E402
 from workers.contract import wire  # noqa: E402
 from workers.contract.kinds import Evaluated  # noqa: E402
-from workers.handlers import JobRunner  # noqa: E402
+from workers.simulation.handlers import JobRunner  # noqa: E402
 
 REPEATS = 7
 EVERY = sweep.CheckpointSpec().every

@@ -43,8 +43,8 @@ from report import Figures, arguments, describe  # noqa: E402  (benchmarks/repor
 
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
 from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
-from workers.contract.tasks import Task  # noqa: E402
-from workers.rollout import evaluate, run_episode  # noqa: E402
+from workers.simulation.rollout import evaluate, run_episode  # noqa: E402
+from workers.simulation.tasks import Task  # noqa: E402
 
 TASK = "Hopper-v5"
 POLICY = LinearPolicy()

@@ -4,7 +4,7 @@
 
 For Hopper-v5 and Walker2d-v5, the same episodes (a random linear policy, seeds 0, 1, ... up to
 20,000 env steps) three ways, alternated REPEATS times in one process:
-- lean: `workers.rollout.run_episode`, as workers run it (the task's lean step, workers/lean.py);
+- lean: `workers.simulation.rollout.run_episode`, as workers run it (the task's lean step, workers/simulation/lean.py);
 - gymnasium: the same loop with gymnasium's `env.step` in its place;
 - raw: `mj_step(nstep=frame_skip)` replaying the recorded actions from the same resets.
 All three end every episode in the same state (checked). Prints medians of rollout/raw for both
@@ -24,7 +24,7 @@ from cma_throughput import alternate, raw_loop, record_episodes, rollout_loop  #
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
-from workers.contract.tasks import Task  # noqa: E402
+from workers.simulation.tasks import Task  # noqa: E402
 
 TASKS = ("Hopper-v5", "Walker2d-v5")
 REPEATS = 5

@@ -48,7 +48,7 @@ from orchestrator.trials import Trial  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Ping, Pong  # noqa: E402
 from workers.contract.policies import LinearPolicy  # noqa: E402
-from workers.handlers import JobRunner  # noqa: E402
+from workers.simulation.handlers import JobRunner  # noqa: E402
 
 WORKERS = [10, 100, 300, 1000]
 PROCESSES, SESSION_WORKERS = 4, 50

@@ -27,8 +27,8 @@ from algorithms.common.interface import TrialShape  # noqa: E402
 from algorithms.ppo import Ppo, PpoParams  # noqa: E402
 from workers.contract import wire  # noqa: E402
 from workers.contract.policies import LinearPolicy, MlpPolicy, PolicySpec, num_params  # noqa: E402
-from workers.contract.tasks import task_info  # noqa: E402
-from workers.handlers import JobRunner  # noqa: E402
+from workers.simulation.handlers import JobRunner  # noqa: E402
+from workers.simulation.tasks import task_info  # noqa: E402
 
 TASK = "Hopper-v5"
 JOB_S = 0.05

@@ -19,9 +19,9 @@ from workers.contract import wire
 from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import layout
-from workers.contract.tasks import task_info
-from workers.handlers import JobRunner
-from workers.motion.clip import parse
+from workers.simulation.handlers import JobRunner
+from workers.simulation.motion.clip import parse
+from workers.simulation.tasks import task_info
 
 HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's generator in practice
 MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)

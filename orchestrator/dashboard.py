@@ -61,7 +61,7 @@ from orchestrator.trials import Trial
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
 from workers.contract.motion import ImitateSpec
-from workers.contract.tasks import Task, task_info
+from workers.simulation.tasks import Task, task_info
 
 # One application per recording: a viewer keeps one blueprint per application, and the curves'
 # layout would hide the motion.

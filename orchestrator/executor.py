@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from workers.contract import wire
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 
 @dataclass

@@ -22,9 +22,10 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 from orchestrator.errors import UserError
 from workers.contract.motion import MAX_CLIP_CHARS, MAX_XML_CHARS, ImitateOptions, ImitateSpec
 from workers.contract.policies import FeedbackPolicy, PolicySpec
-from workers.contract.tasks import TaskSpec, task_info
-from workers.motion.character import HUMANOID_END_EFFECTORS, CharacterError, humanoid_xml
-from workers.motion.clip import JOINTS, NAMED, ClipError
+from workers.contract.tasks import TaskSpec
+from workers.simulation.motion.character import HUMANOID_END_EFFECTORS, CharacterError, humanoid_xml
+from workers.simulation.motion.clip import JOINTS, NAMED, ClipError
+from workers.simulation.tasks import task_info
 
 
 class CharacterFile(BaseModel):

@@ -23,9 +23,9 @@ from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import layout
-from workers.contract.tasks import Task, task_info
-from workers.handlers import JobRunner
-from workers.motion.imitate import Imitation
+from workers.simulation.handlers import JobRunner
+from workers.simulation.motion.imitate import Imitation
+from workers.simulation.tasks import Task, task_info
 
 
 def policy_file(run_dir: Path, trial_id: str, iteration: int | None) -> Path:

@@ -45,7 +45,7 @@ import zenoh
 from orchestrator.executor import Check, Completion, read_reply
 from workers.contract import environment, keys, wire
 from workers.contract.environment import Environment, Probe
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 DROP_PAUSE_S = 1.0
 # Long enough for any job batching makes (seconds), short enough that a worker which hangs but

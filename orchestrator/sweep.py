@@ -43,7 +43,8 @@ from orchestrator.schedule import Pbt, ScheduleSpec
 from orchestrator.search import Choice, LogUniform, SearchSpec, Uniform
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import TRACKING_ONLY, LinearPolicy, PolicySpec
-from workers.contract.tasks import TaskSpec, task_ids
+from workers.contract.tasks import TaskSpec
+from workers.simulation.tasks import task_ids
 
 KeyPath = tuple[str | int, ...]
 

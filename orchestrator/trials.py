@@ -36,7 +36,7 @@ from orchestrator.sweep import Budget, CheckpointSpec, TrialSpec
 from workers.contract import wire
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import PolicySpec, num_params, unflatten
-from workers.contract.tasks import task_info
+from workers.simulation.tasks import task_info
 
 SUMMARY_EVERY_S = 2.0
 SIDE_JOBS_WAIT_S = 30.0

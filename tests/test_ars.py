@@ -12,7 +12,7 @@ from tests.test_resume import assert_same_results, checkpoint_written, metrics_r
 from workers.contract import wire
 from workers.contract.kinds import Antithetic, Evaluate, Evaluated
 from workers.contract.policies import LinearPolicy, MlpPolicy
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 ARS = {
     "name": "ars",

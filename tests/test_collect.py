@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from workers.collect import state_size
 from workers.contract import wire
 from workers.contract.kinds import Collect, SlotState
 from workers.contract.policies import MlpPolicy, num_params
-from workers.contract.tasks import Task
-from workers.handlers import JobRunner
+from workers.simulation.collect import state_size
+from workers.simulation.handlers import JobRunner
+from workers.simulation.tasks import Task
 
 POLICY = MlpPolicy(hidden=[16])
 

@@ -18,7 +18,7 @@ from rerun.chunk import RrdReader
 from orchestrator import scene
 from tests.conftest import FAST_SWEEP, popen_cli, read_metrics, read_summary, run_cli
 from tests.test_resume import metrics_rows, wait_for
-from workers.contract.tasks import Task
+from workers.simulation.tasks import Task
 
 SWEEP = {
     **FAST_SWEEP,

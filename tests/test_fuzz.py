@@ -31,7 +31,7 @@ from workers.contract.environment import Environment, Probe
 from workers.contract.kinds import Evaluate, Perturb, Ping, Record, Simulate
 from workers.contract.policies import LinearPolicy, OpenLoopPolicy
 from workers.environment import describe
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 CASES, CASES_PER_EXAMPLE = 10_000, 10
 # Decoding a message may map at most this much more memory (4 times the largest message allowed).

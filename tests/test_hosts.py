@@ -177,7 +177,7 @@ import sys, time
 from pathlib import Path
 import zenoh
 from workers.contract import keys, wire
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 # A holder of the workers' certificate that answers every job of the run with altered returns.
 session = zenoh.open(keys.config("client", connect=[sys.argv[1]], base=Path(sys.argv[2])))

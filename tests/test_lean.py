@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import CLOCK_FIELDS, ROOT, numerics_key, read_metrics, recorded, run_cli
-from workers.contract.tasks import Task, task_ids
+from workers.simulation.tasks import Task, task_ids
 
 STEPS = 1000
 DATA = ROOT / "tests" / "data" / "gymnasium-step"
@@ -55,7 +55,7 @@ def test_a_worker_says_once_when_a_task_has_no_lean_step():
         "from workers.contract import wire\n"
         "from workers.contract.kinds import Evaluate\n"
         "from workers.contract.policies import LinearPolicy\n"
-        "from workers.handlers import JobRunner\n"
+        "from workers.simulation.handlers import JobRunner\n"
         "runner = JobRunner('w')\n"
         "for task, obs, act in (('Reacher-v5', 10, 2), ('Reacher-v5', 10, 2), ('Hopper-v5', 11, 3)):\n"
         "    request = Evaluate(params=np.zeros(obs * act + act), obs_mean=np.zeros(obs), obs_std=np.ones(obs),"

@@ -12,15 +12,15 @@ from orchestrator.errors import UserError
 from orchestrator.imitation import ImitateConfig, clip_file, resolve
 from tests.conftest import read_metrics, run_cli
 from tests.test_resume import write
-from workers.collect import run_slot
 from workers.contract import wire
 from workers.contract.kinds import Evaluate, SlotState
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import LinearPolicy, NumpyPolicy
-from workers.contract.tasks import Task
-from workers.motion.character import humanoid_xml
-from workers.motion.clip import FRAME_WIDTH, JOINTS, ClipError, parse
-from workers.motion.imitate import Imitation
+from workers.simulation.collect import run_slot
+from workers.simulation.motion.character import humanoid_xml
+from workers.simulation.motion.clip import FRAME_WIDTH, JOINTS, ClipError, parse
+from workers.simulation.motion.imitate import Imitation
+from workers.simulation.tasks import Task
 
 # DeepMimic's humanoid, Y-up: each joint's offset from its parent's (pybullet's humanoid.urdf,
 # which is 4 times larger), the root first; the wrists are fixed.

@@ -15,7 +15,7 @@ from orchestrator.trials import Trial, run_trials
 from tests.conftest import pose_as_worker, read_metrics, read_summary, run_cli
 from tests.test_collect import collect_job
 from workers.contract import keys, wire
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 PPO_SWEEP = {
     "name": "ppo",

@@ -205,7 +205,7 @@ def test_a_job_error_is_not_accepted_where_a_reply_is_expected():
 
 def test_inconsistent_trajectories_are_rejected():
     from tests.test_collect import collect_job
-    from workers.handlers import JobRunner
+    from workers.simulation.handlers import JobRunner
 
     job = collect_job("t", [0], 200)
     good = JobRunner("here").run(job)

@@ -61,7 +61,7 @@ def test_an_unknown_key_lists_only_the_keys_of_the_trial_s_algorithm(sweep_file,
 
 def test_a_request_kind_is_its_definition_on_the_wire():
     """Every kind declares a result, and travels by its declaration alone (no code per kind)."""
-    from workers.handlers import HANDLERS
+    from workers.simulation.handlers import HANDLERS
 
     for kind in wire.REQUESTS.values():
         assert issubclass(kind.RESULT, wire.Result) and set(kind.SHARED) <= set(kind.model_fields)

@@ -18,10 +18,10 @@ from tests.test_resume import assert_same_results, checkpoint_written, killed_an
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded, Simulate, Simulated
 from workers.contract.policies import FeedbackPolicy, OpenLoopPolicy
-from workers.contract.tasks import Task, task_info
-from workers.handlers import JobRunner
-from workers.motion.control import a_hat_row
-from workers.motion.imitate import Imitation
+from workers.simulation.handlers import JobRunner
+from workers.simulation.motion.control import a_hat_row
+from workers.simulation.motion.imitate import Imitation
+from workers.simulation.tasks import Task, task_info
 
 WALK = {"imitate": "walk", "reference_init": False}
 SAMCON = {

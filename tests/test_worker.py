@@ -18,7 +18,7 @@ from tests.test_protocol import assert_same
 from workers.contract import keys, wire
 from workers.contract.kinds import Evaluate
 from workers.contract.policies import LinearPolicy
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 
 @pytest.fixture

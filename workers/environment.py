@@ -24,7 +24,8 @@ import numpy as np
 
 from workers.contract import wire
 from workers.contract.environment import Environment, Fingerprint
-from workers.contract.tasks import Task, TaskSpec
+from workers.contract.tasks import TaskSpec
+from workers.simulation.tasks import Task
 
 FINGERPRINT_STEPS = 50
 

@@ -5,7 +5,7 @@ coordinator never sees a member it cannot reach. Its id ends in its Zenoh id, wh
 checks every reply's sender against. Before the first job, the coordinator asks for its Environment
 (versions and physics fingerprints, workers/environment.py) and sends jobs only if it matches.
 Each query carries one encoded job; the reply is its results
-(workers/handlers.py runs them), or a JobError (sent with `reply_err`) that says why the job could
+(workers/simulation/handlers.py runs them), or a JobError (sent with `reply_err`) that says why the job could
 not run. Nothing received is executed or unpickled: `wire.decode` validates every message first.
 """
 
@@ -24,7 +24,7 @@ import zenoh
 from workers.contract import environment, keys
 from workers.contract.environment import Probe
 from workers.environment import describe
-from workers.handlers import JobRunner
+from workers.simulation.handlers import JobRunner
 
 
 def new_worker_id(zsession: zenoh.Session) -> str:

@@ -1,6 +1,6 @@
 """The kinds of request an algorithm can make of workers, and their results: each defined once, and
 used as it is by the algorithm that asks, the wire (`wire.encode` derives the encoding from these
-declarations) and the worker handler that answers (`workers/handlers.py`).
+declarations) and the worker handler that answers (`workers/simulation/handlers.py`).
 
 Every request runs on the job's task and policy spec. Observations are normalized by
 (obs_mean, obs_std) and, where obs_clip > 0, clipped to +-obs_clip.

@@ -15,7 +15,7 @@ from importlib import resources
 import mujoco
 import numpy as np
 
-from workers.motion.clip import JOINTS
+from workers.simulation.motion.clip import JOINTS
 
 WIDTHS = dict(JOINTS)
 
@@ -42,7 +42,7 @@ class CharacterError(ValueError):
 
 
 def humanoid_xml() -> str:
-    return resources.files("workers.motion").joinpath("humanoid.xml").read_text()
+    return resources.files("workers.simulation.motion").joinpath("humanoid.xml").read_text()
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,9 @@ import mujoco
 import numpy as np
 
 from workers.contract.motion import ImitateOptions, ImitateSpec
-from workers.motion import rotations
-from workers.motion.character import JOINT_WEIGHTS, ROOT_WEIGHT, Character, build
-from workers.motion.clip import BALLS, HINGES, Clip, Pose, parse
+from workers.simulation.motion import rotations
+from workers.simulation.motion.character import JOINT_WEIGHTS, ROOT_WEIGHT, Character, build
+from workers.simulation.motion.clip import BALLS, HINGES, Clip, Pose, parse
 
 ACTION_BOUND = 1.0  # radians of offset per target component
 NO_EARLY_TERMINATION = ("crawl", "roll", "getup_faceup", "getup_facedown")

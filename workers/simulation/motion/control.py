@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workers.motion.imitate import Imitation
+from workers.simulation.motion.imitate import Imitation
 
 FROM_CLIP_START = {"time": 0.0}  # reset options that start an episode at the clip's start
 

@@ -15,7 +15,6 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from workers.collect import run_slot, state_size
 from workers.contract import wire
 from workers.contract.kinds import (
     Antithetic,
@@ -32,11 +31,13 @@ from workers.contract.kinds import (
     Simulated,
 )
 from workers.contract.policies import FeedbackPolicy, NumpyPolicy, OpenLoopPolicy, PolicySpec, num_params, unflatten
-from workers.contract.tasks import Task, TaskSpec
-from workers.motion.control import Feedback, OpenLoop
-from workers.motion.imitate import Imitation
-from workers.rollout import Actor, evaluate, record_episode
-from workers.samcon import simulate_window
+from workers.contract.tasks import TaskSpec
+from workers.simulation.collect import run_slot, state_size
+from workers.simulation.motion.control import Feedback, OpenLoop
+from workers.simulation.motion.imitate import Imitation
+from workers.simulation.rollout import Actor, evaluate, record_episode
+from workers.simulation.samcon import simulate_window
+from workers.simulation.tasks import Task
 
 R = TypeVar("R", bound=wire.Request)
 Handler = Callable[[Task, PolicySpec, Sequence[Any]], list[wire.Result]]

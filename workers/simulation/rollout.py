@@ -8,8 +8,8 @@ from typing import Protocol
 import numpy as np
 
 from workers.contract.kinds import Evaluated, Recorded
-from workers.contract.tasks import Task
-from workers.motion.imitate import Imitation
+from workers.simulation.motion.imitate import Imitation
+from workers.simulation.tasks import Task
 
 
 class Actor(Protocol):

@@ -5,11 +5,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from workers.collect import STATE_SPEC, state_size
 from workers.contract.kinds import Simulate, Simulated
-from workers.contract.tasks import Task
-from workers.motion.control import FROM_CLIP_START
-from workers.motion.imitate import Imitation
+from workers.simulation.collect import STATE_SPEC, state_size
+from workers.simulation.motion.control import FROM_CLIP_START
+from workers.simulation.motion.imitate import Imitation
+from workers.simulation.tasks import Task
 
 
 def simulate_window(env: Imitation, task: Task, request: Simulate) -> Simulated:

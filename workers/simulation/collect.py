@@ -15,7 +15,7 @@ import numpy as np
 
 from workers.contract.kinds import Collected, SlotState
 from workers.contract.policies import NumpyPolicy
-from workers.contract.tasks import Task
+from workers.simulation.tasks import Task
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 

@@ -1,0 +1,93 @@
+"""A job's task built: gymnasium's MuJoCo v5 environments, named by their ids, and tracking tasks (a
+character imitating a clip), given whole as an ImitateSpec."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache, lru_cache
+from typing import cast
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+from workers.contract.motion import ImitateSpec
+from workers.contract.tasks import TaskSpec
+from workers.simulation.lean import Step, lean_step
+from workers.simulation.motion import imitate
+
+
+@lru_cache(maxsize=1)
+def task_ids() -> tuple[str, ...]:
+    """Every registered gymnasium MuJoCo v5 env id."""
+    return tuple(
+        sorted(
+            env_id
+            for env_id, spec in gym.envs.registry.items()
+            if isinstance(spec.entry_point, str)
+            and spec.entry_point.startswith("gymnasium.envs.mujoco")
+            and env_id.endswith("-v5")
+        )
+    )
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    obs_dim: int
+    act_dim: int
+    act_low: np.ndarray
+    act_high: np.ndarray
+    max_episode_steps: int
+    frame_dt: float  # simulated seconds per env step
+
+
+class Task:
+    """One environment instance, stepped without gymnasium's wrappers.
+
+    Rollouts call `step`, which is `env.unwrapped`'s step, or its lean equivalent (workers/simulation/lean.py)
+    where there is one (`lean`), and count the time limit themselves: the wrappers add per-step
+    Python calls and checks that a validated policy does not need.
+    """
+
+    env: MujocoEnv | imitate.Imitation
+    step: Step
+    lean: bool
+
+    def __init__(self, spec: TaskSpec):
+        if isinstance(spec, ImitateSpec):
+            self.task_id = spec.label
+            self.env = env = imitate.from_spec(spec)
+            self.step, self.lean = env.step, False
+            self.info = TaskInfo(
+                obs_dim=env.obs_dim,
+                act_dim=env.act_dim,
+                act_low=np.full(env.act_dim, -imitate.ACTION_BOUND),
+                act_high=np.full(env.act_dim, imitate.ACTION_BOUND),
+                max_episode_steps=env.max_episode_steps,
+                frame_dt=env.dt,
+            )
+            return
+        if spec not in task_ids():
+            raise ValueError(f"unknown task {spec!r}")
+        wrapped = gym.make(spec)
+        self.task_id = spec
+        self.env = cast(MujocoEnv, wrapped.unwrapped)
+        lean = lean_step(self.env)
+        self.step, self.lean = lean or self.env.step, lean is not None
+        box = cast(gym.spaces.Box, self.env.action_space)
+        assert wrapped.spec is not None and wrapped.spec.max_episode_steps is not None
+        self.info = TaskInfo(
+            obs_dim=int(np.prod(self.env.observation_space.shape or ())),
+            act_dim=int(np.prod(box.shape)),
+            act_low=np.asarray(box.low, dtype=np.float64),
+            act_high=np.asarray(box.high, dtype=np.float64),
+            max_episode_steps=int(wrapped.spec.max_episode_steps),
+            frame_dt=float(self.env.dt),
+        )
+
+
+@cache
+def task_info(spec: TaskSpec) -> TaskInfo:
+    task = Task(spec)
+    task.env.close()
+    return task.info
