@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, TrialShape, expect, internal, reported
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
 from algorithms.common.normalizer import ObsNormalizer
 from workers.contract.kinds import Antithetic, Perturb
 from workers.contract.wire import Result
@@ -93,7 +93,7 @@ class Ars:
         ]
         return self.asked
 
-    def tell(self, answers: Sequence[Result]) -> ArsMetrics:
+    def tell(self, answers: Sequence[Result]) -> Told:
         p = self.params
         results = expect(answers, Antithetic)
         if len(results) != len(self.asked):
@@ -111,11 +111,11 @@ class Ars:
 
         k, sign = np.unravel_index(int(np.argmax(returns)), returns.shape)
         best = self.best_policy
-        if best is None or best.mean_return is None or returns[k, sign] > best.mean_return:
+        improved = best is None or best.mean_return is None or returns[k, sign] > best.mean_return
+        if improved:
             perturbation = (1.0, -1.0)[sign] * (p.noise * self.asked[k].direction())
             asked = self.asked[k]
-            best = Policy(self.theta + perturbation, asked.obs_mean, asked.obs_std, float(returns[k, sign]))
-            self.best_policy = best
+            self.best_policy = Policy(self.theta + perturbation, asked.obs_mean, asked.obs_std, float(returns[k, sign]))
         self.theta = self.theta + step
         if p.normalize_obs:
             for r in results:
@@ -123,15 +123,16 @@ class Ars:
                     self.normalizer.merge(side.obs_count, side.obs_mean, side.obs_m2)
         self.latest, self.asked = self._latest(), []
         episodes = [side for r in results for side in (r.plus, r.minus)]
-        return ArsMetrics(
+        metrics = ArsMetrics(
             episodes=int(sum(len(e.returns) for e in episodes)),
             env_steps=int(sum(e.lengths.sum() for e in episodes)),
-            best_return=best.mean_return,
+            best_return=self.best_policy.mean_return if self.best_policy else None,
             mean_return=float(returns.mean()),
             std_return=float(returns.std()),
             sigma_r=sigma_r,
             step_norm=float(np.linalg.norm(step)),
         )
+        return Told(metrics, ("latest", "best") if improved else ("latest",))
 
     def stop(self) -> str | None:
         return None

@@ -27,7 +27,7 @@ with warnings.catch_warnings():  # pycma warns at import that matplotlib (cma.pl
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, expect, internal, reported
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, expect, internal, reported
 from algorithms.common.normalizer import ObsNormalizer
 from workers.contract.kinds import Evaluate, Evaluated
 from workers.contract.wire import Result
@@ -102,7 +102,7 @@ class CmaEs:
         obs_mean, obs_std = self.normalizer.mean.copy(), self.normalizer.std()
         return [Evaluate(params=x, obs_mean=obs_mean, obs_std=obs_std, seeds=seeds) for x in self.asked]
 
-    def tell(self, answers: Sequence[Result]) -> CmaEsMetrics:
+    def tell(self, answers: Sequence[Result]) -> Told:
         results = expect(answers, Evaluated)
         if len(results) != len(self.asked):
             raise ValueError(f"expected {len(self.asked)} results, got {len(results)}")
@@ -111,8 +111,9 @@ class CmaEs:
         obs_mean, obs_std = self.normalizer.mean.copy(), self.normalizer.std()
         top = int(np.argmax(returns))
         best = self.best_policy
-        if best is None or best.mean_return is None or returns[top] > best.mean_return:
-            self.best_policy = best = Policy(self.asked[top].copy(), obs_mean, obs_std, float(returns[top]))
+        improved = best is None or best.mean_return is None or returns[top] > best.mean_return
+        if improved:
+            self.best_policy = Policy(self.asked[top].copy(), obs_mean, obs_std, float(returns[top]))
         self.told.append(-np.array(fitness))  # pycma minimizes
         self.told[-1].flags.writeable = False
         self.es.tell(self.asked, list(self.told[-1]))
@@ -121,14 +122,15 @@ class CmaEs:
             for r in results:
                 self.normalizer.merge(r.obs_count, r.obs_mean, r.obs_m2)
         self.asked = []
-        return CmaEsMetrics(
+        metrics = CmaEsMetrics(
             episodes=int(sum(len(r.returns) for r in results)),
             env_steps=int(sum(r.lengths.sum() for r in results)),
-            best_return=best.mean_return,
+            best_return=self.best_policy.mean_return if self.best_policy else None,
             mean_return=float(returns.mean()),
             std_return=float(returns.std()),
             sigma=float(self.es.sigma),
         )
+        return Told(metrics, ("best",) if improved else ())
 
     def stop(self) -> str | None:
         return self.stopped

@@ -38,6 +38,7 @@ from algorithms.common.interface import (
     Horizon,
     Metrics,
     Policy,
+    Told,
     TrialShape,
     expect,
     internal,
@@ -231,11 +232,49 @@ class Ppo:
             self.discounted = np.where(ended[:, t], 0.0, self.discounted)
         return np.clip(scaled, -REWARD_CLIP, REWARD_CLIP)
 
-    def tell(self, answers: Sequence[Result]) -> PpoMetrics:
+    def tell(self, answers: Sequence[Result]) -> Told:
         started = time.perf_counter()
-        p = self.params
         results = expect(answers[: len(self.asked)], Collected)
         evaluated = expect(answers[len(self.asked) :], Evaluated)
+        batch, obs = self._batch(results)
+        losses, explained = self._update(batch.reshape(-1))
+
+        # The batch used the old normalizer snapshot; fold its observations in for the next one.
+        seen = obs.reshape(-1, self.obs_dim)
+        self.obs_norm.merge(len(seen), seen.mean(0), ((seen - seen.mean(0)) ** 2).sum(0))
+        self.slots = [r.end for r in results]
+        self.iteration += 1
+        episode_returns = np.concatenate([r.episode_returns for r in results])
+        lengths = np.concatenate([r.episode_lengths for r in results])
+        mean_return = float(episode_returns.mean()) if len(episode_returns) else None
+        best = self.best_policy
+        improved = mean_return is not None and (
+            best is None or best.mean_return is None or mean_return > best.mean_return
+        )
+        if improved:
+            self.best_policy = dataclasses.replace(self.collecting, mean_return=mean_return)
+        self.asked = []
+        update_s = time.perf_counter() - started
+        metrics = PpoMetrics(
+            episodes=len(episode_returns),
+            env_steps=int(obs.shape[0] * obs.shape[1]),
+            best_return=None if self.best_policy is None else self.best_policy.mean_return,
+            mean_return=mean_return,
+            mean_length=float(lengths.mean()) if len(lengths) else None,
+            policy_loss=float(np.mean(losses["loss_objective"])),
+            value_loss=float(np.mean(losses["loss_critic"])),
+            entropy_loss=float(np.mean(losses["loss_entropy"])),
+            approx_kl=float(np.mean(losses["kl_approx"])),
+            clip_fraction=float(np.mean(losses["clip_fraction"])),
+            explained_variance=explained,
+            update_fps=obs.shape[0] * obs.shape[1] / update_s,
+            eval_return=float(evaluated[0].returns.mean()) if evaluated else None,
+        )
+        return Told(metrics, ("latest", "best") if improved else ("latest",))
+
+    def _batch(self, results: list[Collected]) -> tuple[TensorDict, np.ndarray]:
+        """The slots' trajectories as one (envs, T) batch, with log-probabilities under the policy
+        that collected them, GAE's advantages and value targets; and the raw observations."""
         obs = np.stack([r.obs for r in results])  # (envs, T, obs_dim)
         next_obs = np.concatenate([obs[:, 1:], np.stack([r.end.obs for r in results])[:, None]], axis=1)
         for env, r in enumerate(results):
@@ -259,8 +298,12 @@ class Ppo:
         with torch.no_grad():
             batch[self.loss.tensor_keys.sample_log_prob] = self.actor.get_dist(batch).log_prob(batch["action"])
             self.gae(batch)
-        flat = batch.reshape(-1)
+        return batch, obs
 
+    def _update(self, flat: TensorDict) -> tuple[dict[str, np.ndarray], float]:
+        """`epochs` passes of minibatch steps over the batch; the losses of each step, and the
+        explained variance after the update."""
+        p = self.params
         if p.anneal_lr and self.max_iterations:
             for group in self.optimizer.param_groups:
                 group["lr"] = p.lr * max(0.0, 1.0 - self.iteration / self.max_iterations)
@@ -285,35 +328,7 @@ class Ppo:
             values = self.critic(flat.select("observation").clone())["state_value"].squeeze(-1)
             targets = flat["value_target"].squeeze(-1)
             explained = 1.0 - float(torch.var(targets - values) / torch.var(targets)) if torch.var(targets) > 0 else 0.0
-
-        # The batch used the old normalizer snapshot; fold its observations in for the next one.
-        seen = obs.reshape(-1, self.obs_dim)
-        self.obs_norm.merge(len(seen), seen.mean(0), ((seen - seen.mean(0)) ** 2).sum(0))
-        self.slots = [r.end for r in results]
-        self.iteration += 1
-        episode_returns = np.concatenate([r.episode_returns for r in results])
-        lengths = np.concatenate([r.episode_lengths for r in results])
-        mean_return = float(episode_returns.mean()) if len(episode_returns) else None
-        best = self.best_policy
-        if mean_return is not None and (best is None or best.mean_return is None or mean_return > best.mean_return):
-            self.best_policy = dataclasses.replace(self.collecting, mean_return=mean_return)
-        self.asked = []
-        update_s = time.perf_counter() - started
-        return PpoMetrics(
-            episodes=len(episode_returns),
-            env_steps=int(obs.shape[0] * obs.shape[1]),
-            best_return=None if self.best_policy is None else self.best_policy.mean_return,
-            mean_return=mean_return,
-            mean_length=float(lengths.mean()) if len(lengths) else None,
-            policy_loss=float(np.mean(stats["loss_objective"])),
-            value_loss=float(np.mean(stats["loss_critic"])),
-            entropy_loss=float(np.mean(stats["loss_entropy"])),
-            approx_kl=float(np.mean(stats["kl_approx"])),
-            clip_fraction=float(np.mean(stats["clip_fraction"])),
-            explained_variance=explained,
-            update_fps=obs.shape[0] * obs.shape[1] / update_s,
-            eval_return=float(evaluated[0].returns.mean()) if evaluated else None,
-        )
+        return stats, explained
 
     def stop(self) -> str | None:
         return None

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, TrialShape, expect, internal, reported
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
 from workers.contract.kinds import Simulate, Simulated
 from workers.contract.policies import OpenLoopPolicy
 from workers.contract.wire import Result
@@ -91,7 +91,7 @@ class Samcon:
             self.asked.append((parent, request))
         return [request for _, request in self.asked]
 
-    def tell(self, answers: Sequence[Result]) -> SamconMetrics:
+    def tell(self, answers: Sequence[Result]) -> Told:
         results = expect(answers, Simulated)
         if len(results) != len(self.asked):
             raise ValueError(f"expected {len(self.asked)} results, got {len(results)}")
@@ -116,7 +116,7 @@ class Samcon:
         best = self.paths[0]
         self.best_policy = self._policy(best)
         recent = best.errors[-len(results[order[0]].actions) :].mean(axis=0)
-        return SamconMetrics(
+        metrics = SamconMetrics(
             episodes=0,
             env_steps=int(sum(len(r.actions) for r in results)),
             best_return=best.reward,
@@ -128,6 +128,7 @@ class Samcon:
             fell=float(np.mean([r.ended for r in results])),
             steps_done=len(best.actions),
         )
+        return Told(metrics, ("best",))  # the best path grew by a window
 
     def _policy(self, path: _Path) -> Policy:
         """The path's offsets as an open-loop sequence (zeros where it has none yet)."""

@@ -125,7 +125,7 @@ def bare_loop(task: Task) -> dict:
                 arrays = unflatten(POLICY, info.obs_dim, info.act_dim, request.params)
                 policy = NumpyPolicy(arrays, request.obs_mean, request.obs_std, info.act_low, info.act_high)
                 results.append(evaluate(task, policy, request.seeds))
-            metrics = algorithm.tell(results)
+            metrics = algorithm.tell(results).metrics
             episodes += metrics.episodes
             steps[seed] += metrics.env_steps
         seconds += time.perf_counter() - started

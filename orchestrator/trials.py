@@ -128,9 +128,10 @@ class Trial:
         self._job_seconds.setdefault(self._kinds[job_id], []).append((reply.seconds, len(reply.results)))
         return all(r is not None for r in self._results)
 
-    def finish_iteration(self) -> dict[str, Any]:
-        """Tell the algorithm; returns this iteration's metrics row."""
-        metrics = self.algorithm.tell([r for r in self._results if r is not None]).row()
+    def finish_iteration(self) -> tuple[dict[str, Any], tuple[str, ...]]:
+        """Tell the algorithm; returns this iteration's metrics row and the policies it changed."""
+        told = self.algorithm.tell([r for r in self._results if r is not None])
+        metrics = told.metrics.row()
         for kind, jobs in self._job_seconds.items():
             self._seconds_per_request[kind] = sum(s for s, _ in jobs) / sum(n for _, n in jobs)
         self._results, self._jobs, self._kinds, self._job_seconds = [], {}, {}, {}
@@ -152,7 +153,7 @@ class Trial:
             "wall_time": round(time.time(), 3),
         }
         self._settle_status()
-        return row
+        return row, told.changed
 
     def _settle_status(self) -> None:
         """Finished at the budget; stopped earlier when the algorithm says why."""
@@ -368,17 +369,16 @@ def run_trials(
                 continue
             if done.reply is None or not trial.take(done.job_id, done.reply):
                 continue
-            before = trial.algorithm.policies()
-            row = trial.finish_iteration()
+            row, changed = trial.finish_iteration()
             rundir.append_metrics(trial.spec.id, row)
             if conductor is not None:
                 conductor.iterated(trial, row)
             for job in observer.iteration(trial, row) if observer else ():
                 executor.submit(job, (trial.iteration, trial.index, -1))
                 side.add(job.job_id)
-            for name, policy in trial.algorithm.policies().items():
-                if policy is not before.get(name):
-                    rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
+            policies = trial.algorithm.policies()
+            for name in changed:
+                rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policies[name]), policies[name].torch_state)
             unsaved[trial.spec.id] = trial.state()
             if trial.iteration % checkpoint.every == 0:
                 _save(trial, unsaved.pop(trial.spec.id), rundir, checkpoint)

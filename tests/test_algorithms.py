@@ -72,7 +72,7 @@ def test_alive_bonus_changes_fitness_not_reported_returns():
     )
     requests = plain.ask()
     assert [r.params.tolist() for r in requests] == [r.params.tolist() for r in shifted.ask()]
-    metrics_plain, metrics_shifted = plain.tell(alive_only(requests)), shifted.tell(alive_only(requests))
+    metrics_plain, metrics_shifted = (a.tell(alive_only(requests)).metrics for a in (plain, shifted))
     for key in ("best_return", "mean_return", "std_return"):  # reported returns are the true returns
         assert getattr(metrics_plain, key) == getattr(metrics_shifted, key)
     assert not np.array_equal(plain.es.mean, shifted.es.mean)  # but the search moved differently

@@ -54,7 +54,7 @@ def test_the_step_follows_the_paper_and_the_worker_draws_the_same_directions():
             returns=np.array([value]), lengths=np.array([3]), obs_count=3, obs_mean=np.zeros(4), obs_m2=np.zeros(4)
         )
 
-    metrics = ars.tell([Antithetic(plus=episode(p), minus=episode(m)) for p, m in returns.values()])
+    metrics = ars.tell([Antithetic(plus=episode(p), minus=episode(m)) for p, m in returns.values()]).metrics
     used = np.array([5.0, 2.0, 0.0, 3.0])
     expected = 0.1 / (2 * used.std()) * (3.0 * requests[1].direction() - 3.0 * requests[2].direction())
     np.testing.assert_allclose(ars.theta, expected, rtol=1e-12)

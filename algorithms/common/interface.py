@@ -86,12 +86,21 @@ class Metrics:
         return dataclasses.asdict(self)
 
 
+@dataclass(frozen=True)
+class Told:
+    """What a tell gives back: the iteration's metrics, and the names of the `policies()` it changed
+    (the trial loop saves those, and only those)."""
+
+    metrics: Metrics
+    changed: tuple[str, ...]
+
+
 class Algorithm(Protocol):
     def ask(self) -> Sequence[Request]:
         """The requests of the next iteration."""
 
-    def tell(self, results: Sequence[Result]) -> Metrics:
-        """The results, in request order; returns the iteration's metrics."""
+    def tell(self, results: Sequence[Result]) -> Told:
+        """The results, in request order; returns the iteration's metrics and which policies changed."""
 
     def stop(self) -> str | None:
         """Why the trial should end now, before its budget (None: go on)."""
