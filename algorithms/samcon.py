@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
 from workers.contract.kinds import Simulate, Simulated
-from workers.contract.policies import OpenLoopPolicy
+from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.contract.wire import Result
 
 

@@ -42,7 +42,9 @@ import numpy as np  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
-from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
+from workers.contract.policies import num_params, unflatten  # noqa: E402
+from workers.contract.policies.dense import NumpyPolicy  # noqa: E402
+from workers.contract.policies.linear import LinearPolicy  # noqa: E402
 from workers.simulation.rollout import evaluate, run_episode  # noqa: E402
 from workers.simulation.tasks import Task  # noqa: E402
 

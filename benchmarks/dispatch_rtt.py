@@ -34,7 +34,7 @@ from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Ping  # noqa: E402
-from workers.contract.policies import LinearPolicy  # noqa: E402
+from workers.contract.policies.linear import LinearPolicy  # noqa: E402
 
 REPEATS = 3
 WARMUP, SEQUENTIAL, IN_FLIGHT, PIPELINED = 200, 2000, 64, 10_000

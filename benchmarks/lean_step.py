@@ -23,7 +23,9 @@ import numpy as np  # noqa: E402
 from cma_throughput import alternate, raw_loop, record_episodes, rollout_loop  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
-from workers.contract.policies import LinearPolicy, NumpyPolicy, num_params, unflatten  # noqa: E402
+from workers.contract.policies import num_params, unflatten  # noqa: E402
+from workers.contract.policies.dense import NumpyPolicy  # noqa: E402
+from workers.contract.policies.linear import LinearPolicy  # noqa: E402
 from workers.simulation.tasks import Task  # noqa: E402
 
 TASKS = ("Hopper-v5", "Walker2d-v5")

@@ -47,7 +47,7 @@ from orchestrator.scheduler import Scheduler  # noqa: E402
 from orchestrator.trials import Trial  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Ping, Pong  # noqa: E402
-from workers.contract.policies import LinearPolicy  # noqa: E402
+from workers.contract.policies.linear import LinearPolicy  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
 
 WORKERS = [10, 100, 300, 1000]

@@ -32,7 +32,7 @@ from orchestrator.imitation import ImitateConfig, resolve  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Evaluate  # noqa: E402
-from workers.contract.policies import LinearPolicy  # noqa: E402
+from workers.contract.policies.linear import LinearPolicy  # noqa: E402
 from workers.environment import fingerprint  # noqa: E402
 
 REPEATS = 3

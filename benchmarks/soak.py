@@ -40,7 +40,7 @@ from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
 from orchestrator.scheduler import JOB_TIMEOUT_S, Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Ping  # noqa: E402
-from workers.contract.policies import LinearPolicy  # noqa: E402
+from workers.contract.policies.linear import LinearPolicy  # noqa: E402
 
 JOBS, EVERY, IN_FLIGHT = 1_000_000, 10_000, 64
 GROWTH_TARGET_MB, TOTAL_TARGET_MB = 50.0, 150.0

@@ -26,7 +26,9 @@ from algorithms.cma_es import CmaEs, CmaEsParams  # noqa: E402
 from algorithms.common.interface import TrialShape  # noqa: E402
 from algorithms.ppo import Ppo, PpoParams  # noqa: E402
 from workers.contract import wire  # noqa: E402
-from workers.contract.policies import LinearPolicy, MlpPolicy, PolicySpec, num_params  # noqa: E402
+from workers.contract.policies import PolicySpec, num_params  # noqa: E402
+from workers.contract.policies.linear import LinearPolicy  # noqa: E402
+from workers.contract.policies.mlp import MlpPolicy  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
 from workers.simulation.tasks import task_info  # noqa: E402
 

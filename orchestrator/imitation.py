@@ -21,7 +21,8 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from orchestrator.errors import UserError
 from workers.contract.motion import MAX_CLIP_CHARS, MAX_XML_CHARS, ImitateOptions, ImitateSpec
-from workers.contract.policies import FeedbackPolicy, PolicySpec
+from workers.contract.policies import PolicySpec
+from workers.contract.policies.feedback import FeedbackPolicy
 from workers.contract.tasks import TaskSpec
 from workers.simulation.motion.character import HUMANOID_END_EFFECTORS, CharacterError, humanoid_xml
 from workers.simulation.motion.clip import JOINTS, NAMED, ClipError

@@ -42,7 +42,8 @@ from orchestrator.imitation import ImitateConfig
 from orchestrator.schedule import Pbt, ScheduleSpec
 from orchestrator.search import Choice, LogUniform, SearchSpec, Uniform
 from workers.contract.motion import ImitateSpec
-from workers.contract.policies import TRACKING_ONLY, LinearPolicy, PolicySpec
+from workers.contract.policies import TYPES, PolicySpec
+from workers.contract.policies.linear import LinearPolicy
 from workers.contract.tasks import TaskSpec
 from workers.simulation.tasks import task_ids
 
@@ -418,10 +419,10 @@ def metric_names(algorithm: str) -> list[str]:
 
 def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
     """The trial's policy as jobs carry it, after checking that its algorithm and task take it."""
-    kind, taken = config.policy.type, algorithms.get(config.algorithm).policies
+    kind, taken = config.policy.type, algorithms.get(config.algorithm).policies or tuple(TYPES)
     if kind not in taken:
         raise UserError(f"policy.type: {config.algorithm} takes {', '.join(taken)} policies, not {kind}")
-    if kind in TRACKING_ONLY and not isinstance(task, ImitateSpec):
+    if TYPES[kind].needs_reference and not isinstance(task, ImitateSpec):
         raise UserError(f"policy.type: a {kind} policy needs a tracking task (task: {{imitate: ...}})")
     return imitation.resolve_policy(config.policy, task)
 
@@ -561,7 +562,7 @@ class _Report:
 
 
 _UNION_TAGS = {
-    "policy": {"linear", "mlp", "open_loop", "feedback"},
+    "policy": set(TYPES),
     "task": {"id", "imitate"},
     "character": {"humanoid", "file"},
     "schedule": {"successive_halving", "hyperband", "pbt"},

@@ -7,7 +7,10 @@ import numpy as np
 from algorithms.cma_es import CmaEs, CmaEsParams
 from algorithms.common.normalizer import ObsNormalizer
 from workers.contract.kinds import Evaluated
-from workers.contract.policies import LinearPolicy, MlpPolicy, NumpyPolicy, layout, num_params, unflatten
+from workers.contract.policies import layout, num_params, unflatten
+from workers.contract.policies.dense import NumpyPolicy
+from workers.contract.policies.linear import LinearPolicy
+from workers.contract.policies.mlp import MlpPolicy
 
 
 def fake_results(requests, rng) -> list[Evaluated]:

@@ -11,7 +11,8 @@ from tests.test_protocol import assert_same
 from tests.test_resume import assert_same_results, checkpoint_written, metrics_rows, wait_for, write
 from workers.contract import wire
 from workers.contract.kinds import Antithetic, Evaluate, Evaluated
-from workers.contract.policies import LinearPolicy, MlpPolicy
+from workers.contract.policies.linear import LinearPolicy
+from workers.contract.policies.mlp import MlpPolicy
 from workers.simulation.handlers import JobRunner
 
 ARS = {

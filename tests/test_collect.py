@@ -6,7 +6,8 @@ import numpy as np
 
 from workers.contract import wire
 from workers.contract.kinds import Collect, SlotState
-from workers.contract.policies import MlpPolicy, num_params
+from workers.contract.policies import num_params
+from workers.contract.policies.mlp import MlpPolicy
 from workers.simulation.collect import state_size
 from workers.simulation.handlers import JobRunner
 from workers.simulation.tasks import Task

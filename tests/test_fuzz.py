@@ -29,7 +29,8 @@ from tests.test_tracking_methods import WALK
 from workers.contract import environment, wire
 from workers.contract.environment import Environment, Probe
 from workers.contract.kinds import Evaluate, Perturb, Ping, Record, Simulate
-from workers.contract.policies import LinearPolicy, OpenLoopPolicy
+from workers.contract.policies.linear import LinearPolicy
+from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.environment import describe
 from workers.simulation.handlers import JobRunner
 

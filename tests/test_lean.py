@@ -54,7 +54,7 @@ def test_a_worker_says_once_when_a_task_has_no_lean_step():
         "import numpy as np\n"
         "from workers.contract import wire\n"
         "from workers.contract.kinds import Evaluate\n"
-        "from workers.contract.policies import LinearPolicy\n"
+        "from workers.contract.policies.linear import LinearPolicy\n"
         "from workers.simulation.handlers import JobRunner\n"
         "runner = JobRunner('w')\n"
         "for task, obs, act in (('Reacher-v5', 10, 2), ('Reacher-v5', 10, 2), ('Hopper-v5', 11, 3)):\n"

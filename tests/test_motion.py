@@ -15,7 +15,8 @@ from tests.test_resume import write
 from workers.contract import wire
 from workers.contract.kinds import Evaluate, SlotState
 from workers.contract.motion import ImitateSpec
-from workers.contract.policies import LinearPolicy, NumpyPolicy
+from workers.contract.policies.dense import NumpyPolicy
+from workers.contract.policies.linear import LinearPolicy
 from workers.simulation.collect import run_slot
 from workers.simulation.motion.character import humanoid_xml
 from workers.simulation.motion.clip import FRAME_WIDTH, JOINTS, ClipError, parse

@@ -14,7 +14,8 @@ from pydantic import BaseModel
 
 from workers.contract import wire
 from workers.contract.kinds import Evaluate, Evaluated
-from workers.contract.policies import LinearPolicy, MlpPolicy
+from workers.contract.policies.linear import LinearPolicy
+from workers.contract.policies.mlp import MlpPolicy
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
 

@@ -21,7 +21,7 @@ from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.scheduler import Scheduler
 from workers.contract import keys, wire
 from workers.contract.kinds import Ping
-from workers.contract.policies import LinearPolicy
+from workers.contract.policies.linear import LinearPolicy
 
 JOBS, WARMUP, IN_FLIGHT = 50_000, 10_000, 64
 JOB_TIMEOUT_S = 5.0  # Zenoh's held state plateaus at about this many seconds of gets (~2,000/s here: ~8 MB)

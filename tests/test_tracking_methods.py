@@ -17,9 +17,9 @@ from tests.test_dashboard import Recording
 from tests.test_resume import assert_same_results, checkpoint_written, killed_and_resumed, metrics_rows, write
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded, Simulate, Simulated
-from workers.contract.policies import FeedbackPolicy, OpenLoopPolicy
+from workers.contract.policies.feedback import FeedbackPolicy, a_hat_row
+from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.simulation.handlers import JobRunner
-from workers.simulation.motion.control import a_hat_row
 from workers.simulation.motion.imitate import Imitation
 from workers.simulation.tasks import Task, task_info
 

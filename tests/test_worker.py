@@ -17,7 +17,7 @@ from tests.conftest import pose_as_worker
 from tests.test_protocol import assert_same
 from workers.contract import keys, wire
 from workers.contract.kinds import Evaluate
-from workers.contract.policies import LinearPolicy
+from workers.contract.policies.linear import LinearPolicy
 from workers.simulation.handlers import JobRunner
 
 

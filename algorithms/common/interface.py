@@ -150,7 +150,7 @@ class AlgorithmSpec(Generic[P]):
     build: Callable[[P, TrialShape], Algorithm]
     # A resumed run may extend a budget only where this stays the same.
     horizon: Callable[[P, TrialShape], Horizon | None] = no_horizon
-    policies: tuple[str, ...] = ("linear", "mlp", "open_loop", "feedback")  # the policy types it takes
+    policies: tuple[str, ...] | None = None  # the policy types it takes (None: every registered one)
     # Params population-based training may change mid-trial: `load_state_dict` takes these from the
     # params the algorithm was built with, never from the state it loads.
     perturbable: tuple[str, ...] = ()

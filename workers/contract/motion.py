@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 MAX_CLIP_CHARS = 600_000
 MAX_XML_CHARS = 200_000
+FROM_CLIP_START = {"time": 0.0}  # reset options that start a tracking task's episode at the clip's start
 
 
 class Reward(BaseModel):

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from workers.contract.kinds import Collected, SlotState
-from workers.contract.policies import NumpyPolicy
+from workers.contract.policies.base import Actor
 from workers.simulation.tasks import Task
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -30,7 +30,7 @@ def episode_seed(reset_seed: int, slot: int, episode: int) -> int:
 
 def run_slot(
     task: Task,
-    policy: NumpyPolicy,
+    policy: Actor,
     log_std: np.ndarray,
     start: SlotState,
     slot: int,

@@ -30,12 +30,11 @@ from workers.contract.kinds import (
     Simulate,
     Simulated,
 )
-from workers.contract.policies import FeedbackPolicy, NumpyPolicy, OpenLoopPolicy, PolicySpec, num_params, unflatten
+from workers.contract.policies import PolicySpec, num_params, policy_type, unflatten
+from workers.contract.policies.base import Acting, Actor
 from workers.contract.tasks import TaskSpec
 from workers.simulation.collect import run_slot, state_size
-from workers.simulation.motion.control import Feedback, OpenLoop
-from workers.simulation.motion.imitate import Imitation
-from workers.simulation.rollout import Actor, evaluate, record_episode
+from workers.simulation.rollout import evaluate, record_episode
 from workers.simulation.samcon import simulate_window
 from workers.simulation.tasks import Task
 
@@ -52,25 +51,29 @@ def handles(kind: type[R]) -> Callable[[Callable[[Task, PolicySpec, Sequence[R]]
     return register
 
 
-def mean_policy(
-    task: Task, spec: PolicySpec, params: np.ndarray, obs_mean: np.ndarray, obs_std: np.ndarray, obs_clip: float
+def actor(
+    task: Task,
+    spec: PolicySpec,
+    params: np.ndarray,
+    obs_mean: np.ndarray,
+    obs_std: np.ndarray,
+    obs_clip: float,
+    bounded: bool = True,
 ) -> Actor:
-    """The policy acting on its mean, its actions clipped to the task's bounds; after checking that
-    its arrays fit the task."""
+    """The policy's actor on this task, after checking that its arrays fit the task: acting on its
+    mean with actions clipped to the task's bounds, or (`bounded` false) the raw mean that PPO's
+    collection samples around."""
     check_fits(task, spec, params, obs_mean)
-    info, env = task.info, task.env
+    kind, info = policy_type(spec), task.info
+    if kind.needs_reference and task.reference is None:
+        raise ValueError(f"a {spec.type} policy needs a tracking task, not {task.task_id}")
     arrays = unflatten(spec, info.obs_dim, info.act_dim, params)
-    if isinstance(spec, (OpenLoopPolicy, FeedbackPolicy)):
-        if not isinstance(env, Imitation):
-            raise ValueError(f"a {spec.type} policy needs a tracking task, not {task.task_id}")
-        if isinstance(spec, OpenLoopPolicy):
-            return OpenLoop(env, arrays["offsets"], info.act_low, info.act_high)
-        a_hat = np.array(spec.offsets, dtype=np.float64).reshape(len(spec.offsets), -1)
-        if a_hat.shape[1:] != (info.act_dim,) or len(a_hat) == 0:
-            raise ValueError(f"a feedback policy on {task.task_id} needs a_hat of (steps, {info.act_dim})")
-        gain = arrays["gain"] if spec.rank is None else arrays["left"] @ arrays["right"]
-        return Feedback(env, gain, a_hat, info.act_low, info.act_high)
-    return NumpyPolicy(arrays, obs_mean, obs_std, info.act_low, info.act_high, obs_clip=obs_clip or None)
+    bounds = (info.act_low, info.act_high) if bounded else None
+    acting = Acting(obs_mean, obs_std, obs_clip or None, bounds, task.reference)
+    try:
+        return kind.actor(spec, arrays, acting)
+    except ValueError as exc:
+        raise ValueError(f"{task.task_id}: {exc}") from None
 
 
 def check_fits(task: Task, spec: PolicySpec, params: np.ndarray, obs_mean: np.ndarray) -> None:
@@ -92,7 +95,7 @@ def check_states(task: Task, states: list[np.ndarray]) -> None:
 @handles(Evaluate)
 def _evaluate(task: Task, spec: PolicySpec, requests: Sequence[Evaluate]) -> list[Evaluated]:
     return [
-        evaluate(task, mean_policy(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seeds) for r in requests
+        evaluate(task, actor(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seeds) for r in requests
     ]
 
 
@@ -104,23 +107,22 @@ def _collect(task: Task, spec: PolicySpec, requests: Sequence[Collect]) -> list[
     if first.log_std.shape != (info.act_dim,):
         raise ValueError(f"{task.task_id} needs {info.act_dim} log_std entries")
     check_states(task, [r.start.physics for r in requests if r.start.started])
-    arrays = unflatten(spec, info.obs_dim, info.act_dim, first.params)
-    policy = NumpyPolicy(arrays, first.obs_mean, first.obs_std, obs_clip=first.obs_clip)
+    policy = actor(task, spec, first.params, first.obs_mean, first.obs_std, first.obs_clip, bounded=False)
     return [run_slot(task, policy, r.log_std, r.start, r.slot, r.frames, r.reset_seed, r.noise_seed) for r in requests]
 
 
 @handles(Record)
 def _record(task: Task, spec: PolicySpec, requests: Sequence[Record]) -> list[Recorded]:
     return [
-        record_episode(task, mean_policy(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seed)
+        record_episode(task, actor(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seed)
         for r in requests
     ]
 
 
 @handles(Simulate)
 def _simulate(task: Task, spec: PolicySpec, requests: Sequence[Simulate]) -> list[Simulated]:
-    env, info = task.env, task.info
-    if not isinstance(env, Imitation):
+    env, info = task.reference, task.info
+    if env is None:
         raise ValueError(f"samcon needs a tracking task, not {task.task_id}")
     if any(r.offsets.shape[1] != info.act_dim for r in requests):
         raise ValueError(f"{task.task_id} needs offsets of {info.act_dim} columns")
@@ -134,7 +136,7 @@ def _perturb(task: Task, spec: PolicySpec, requests: Sequence[Perturb]) -> list[
     for r in requests:
         step = r.noise * r.direction()
         plus, minus = (
-            evaluate(task, mean_policy(task, spec, r.params + sign * step, r.obs_mean, r.obs_std, 0.0), r.seeds)
+            evaluate(task, actor(task, spec, r.params + sign * step, r.obs_mean, r.obs_std, 0.0), r.seeds)
             for sign in (1.0, -1.0)
         )
         out.append(Antithetic(plus=plus, minus=minus))

@@ -3,27 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol
 
 import numpy as np
 
 from workers.contract.kinds import Evaluated, Recorded
+from workers.contract.policies.base import Actor
 from workers.simulation.motion.imitate import Imitation
 from workers.simulation.tasks import Task
-
-
-class Actor(Protocol):
-    """What a rollout calls once per step: the policy's action for an observation."""
-
-    @property
-    def reset_options(self) -> dict | None:
-        """What an episode's reset is given (tracking policies: the clip's start)."""
-
-    @property
-    def horizon(self) -> int | None:
-        """Steps after which the policy has nothing more to say."""
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray: ...
 
 
 def run_episode(

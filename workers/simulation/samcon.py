@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 
 from workers.contract.kinds import Simulate, Simulated
+from workers.contract.motion import FROM_CLIP_START
 from workers.simulation.collect import STATE_SPEC, state_size
-from workers.simulation.motion.control import FROM_CLIP_START
 from workers.simulation.motion.imitate import Imitation
 from workers.simulation.tasks import Task
 

@@ -44,19 +44,21 @@ class TaskInfo:
 class Task:
     """One environment instance, stepped without gymnasium's wrappers.
 
-    Rollouts call `step`, which is `env.unwrapped`'s step, or its lean equivalent (workers/simulation/lean.py)
-    where there is one (`lean`), and count the time limit themselves: the wrappers add per-step
-    Python calls and checks that a validated policy does not need.
+    Rollouts call `step`, which is `env.unwrapped`'s step, or its lean equivalent
+    (workers/simulation/lean.py) where there is one (`lean`), and count the time limit themselves:
+    the wrappers add per-step Python calls and checks that a validated policy does not need. A
+    tracking task has a `reference` (the clip it follows); other tasks have none.
     """
 
     env: MujocoEnv | imitate.Imitation
     step: Step
     lean: bool
+    reference: imitate.Imitation | None = None
 
     def __init__(self, spec: TaskSpec):
         if isinstance(spec, ImitateSpec):
             self.task_id = spec.label
-            self.env = env = imitate.from_spec(spec)
+            self.env = self.reference = env = imitate.from_spec(spec)
             self.step, self.lean = env.step, False
             self.info = TaskInfo(
                 obs_dim=env.obs_dim,

@@ -179,8 +179,16 @@ class Imitation:
             ]
         )
 
+    def control_step(self) -> int:
+        """The control step now, counted from the clip's start."""
+        return int(self.data.time / self.dt + 0.5)
+
+    def cycle_steps(self) -> int:
+        """Control steps in one cycle of a looping clip (0: the clip does not loop)."""
+        return round(self.clip.duration / self.dt) if self.clip.loop else 0
+
     def deviation(self) -> np.ndarray:
-        """The reduced state of the character less the reference's (REDUCED_STATE numbers)."""
+        """The reduced state of the character less the reference's (the feedback policy's 12 numbers)."""
         return self._reduced(self.data) - self._reduced(self.ghost)
 
     def _reduced(self, data: mujoco.MjData) -> np.ndarray:
