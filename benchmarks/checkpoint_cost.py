@@ -26,13 +26,14 @@ from report import Figures, arguments, describe  # noqa: E402  (benchmarks/repor
 
 from orchestrator import checkpoints, sweep  # noqa: E402
 from orchestrator.rundir import RunDir, latest_checkpoint  # noqa: E402
+from orchestrator.sweep_schema import CheckpointSpec  # noqa: E402
 from orchestrator.trials import Trial  # noqa: E402
 from workers.contract import wire  # noqa: E402
 from workers.contract.kinds import Evaluated  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
 
 REPEATS = 7
-EVERY = sweep.CheckpointSpec().every
+EVERY = CheckpointSpec().every
 CMA = {"algorithm": "cma_es", "task": "Hopper-v5", "budget": {"iterations": 10_000}, "params": {"popsize": 16}}
 PPO = {
     "algorithm": "ppo",

@@ -14,7 +14,7 @@ import numpy as np
 
 from orchestrator import imitation
 from orchestrator.replay import trial_config
-from orchestrator.sweep import TrialConfig
+from orchestrator.sweep_schema import TrialConfig
 from workers.contract import wire
 from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated
 from workers.contract.motion import ImitateSpec

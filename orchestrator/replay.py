@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from orchestrator import imitation, scene
 from orchestrator.dashboard import motion_blueprint
 from orchestrator.errors import UserError
-from orchestrator.sweep import TrialConfig
+from orchestrator.sweep_schema import TrialConfig
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
 from workers.contract.motion import ImitateSpec

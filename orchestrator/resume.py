@@ -19,6 +19,7 @@ from orchestrator import sweep
 from orchestrator.errors import UserError
 from orchestrator.rundir import SWEEP, RunDir, read_summary
 from orchestrator.schedule import Halving
+from orchestrator.sweep_schema import Budget
 from orchestrator.trials import Trial, budget_used, restore_trial, settle_trial, trial_shape
 
 CHANGEABLE = ("budget", "checkpoint", "dashboard", "verify")
@@ -84,7 +85,7 @@ class Restorer:
     (a search's later batches) settle at once."""
 
     def __init__(self, ran: sweep.Sweep, rundir: RunDir, warn: Callable[[str], None]):
-        self.ran_budget = sweep.Budget.model_validate(ran.resolved["budget"])
+        self.ran_budget = Budget.model_validate(ran.resolved["budget"])
         self.ran_seeds = set(ran.seeds)
         self.rundir, self.warn = rundir, warn
         self._unsettled: list[Trial] | None = []

@@ -32,7 +32,8 @@ from orchestrator.batching import requests_per_job
 from orchestrator.errors import UserError
 from orchestrator.executor import Completion, Executor
 from orchestrator.rundir import RunDir, latest_checkpoint
-from orchestrator.sweep import Budget, CheckpointSpec, TrialSpec
+from orchestrator.sweep import TrialSpec
+from orchestrator.sweep_schema import Budget, CheckpointSpec
 from workers.contract import wire
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import PolicySpec, num_params, unflatten

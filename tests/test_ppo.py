@@ -10,7 +10,7 @@ from orchestrator import sweep
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
-from orchestrator.sweep import CheckpointSpec
+from orchestrator.sweep_schema import CheckpointSpec
 from orchestrator.trials import Trial, run_trials
 from tests.conftest import pose_as_worker, read_metrics, read_summary, run_cli
 from tests.test_collect import collect_job

@@ -17,7 +17,7 @@ from orchestrator import local_workers, sweep
 from orchestrator.cli import _free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
-from orchestrator.sweep import CheckpointSpec
+from orchestrator.sweep_schema import CheckpointSpec
 from orchestrator.trials import Trial, run_trials
 from tests.conftest import popen_cli, read_metrics, read_summary, run_cli
 from workers.contract import keys
