@@ -9,7 +9,7 @@ resume, and prints them as fractions of one iteration's worker time measured her
     python benchmarks/checkpoint_cost.py [--json FILE]
 """
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

@@ -23,7 +23,7 @@ _CLI_ENV = dict(os.environ)  # the CLI runs as a user would start it, not with t
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # ... but with the code beside this script, wherever the venv's editable install points.
 _CLI_ENV["PYTHONPATH"] = os.pathsep.join([_ROOT, *filter(None, [os.environ.get("PYTHONPATH")])])
-from workers.threads import pin_single_thread  # noqa: E402
+from workers.simulation.threads import pin_single_thread  # noqa: E402
 
 pin_single_thread()  # as a worker does, so the bare loop runs the same code path
 

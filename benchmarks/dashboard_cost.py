@@ -10,7 +10,7 @@ median env-steps/s of each, their ratio (target: within 2%), and the coordinator
 dashboard's own calls per iteration.
 """
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

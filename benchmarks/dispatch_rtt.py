@@ -12,7 +12,7 @@ choreograph's pipelined rate is one worker's: the scheduler keeps `per_worker` (
 on each worker, so that it never waits on the network between two jobs.
 """
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

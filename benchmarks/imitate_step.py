@@ -6,7 +6,7 @@ ratio, medians of alternated repeats.
     .venv/bin/python benchmarks/imitate_step.py [--json FILE]     # or: make bench   (about 30 s)
 """
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

@@ -20,7 +20,7 @@ time every job takes) over workers x window. The coordinator's share is 1 - that
 workers' time spent waiting on it. Target: under 5% at 1,000 workers.
 """
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

@@ -11,7 +11,7 @@ scheduler keeps 2 in flight per worker, so this is one worker's pipelined rate).
 alternate, REPEATS times; medians are printed, and the ratios to plain TCP.
 """
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 
@@ -33,7 +33,7 @@ from orchestrator.scheduler import Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Evaluate  # noqa: E402
 from workers.contract.policies.linear import LinearPolicy  # noqa: E402
-from workers.environment import fingerprint  # noqa: E402
+from workers.simulation.environment import fingerprint  # noqa: E402
 
 REPEATS = 3
 SEQUENTIAL, IN_FLIGHT, PIPELINED = 300, 64, 2000

@@ -18,7 +18,7 @@ levels off; `--job-timeout 10` shows it level off early.
 Each leg runs in a fresh process of its own, so neither inherits the other's memory.
 """
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

@@ -11,7 +11,7 @@ and their sum over 50 ms. The rows are real results, made once by the workers' o
 
 from __future__ import annotations
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()  # before anything imports numpy
 
@@ -411,7 +411,7 @@ class _Zenoh:
         from orchestrator import local_workers
         from orchestrator.scheduler import Admission, Scheduler
         from workers.contract.environment import MAX_TASKS, Probe
-        from workers.environment import describe
+        from workers.simulation.environment import describe
 
         distinct = tuple(dict.fromkeys(tasks))
         if len(distinct) > MAX_TASKS:

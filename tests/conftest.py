@@ -89,7 +89,7 @@ def numerics_key() -> str:
     numerics, the recorded tasks' physics, and torch's (PPO) on a fixed small network."""
     import torch
 
-    from workers.environment import fingerprint, numerics
+    from workers.simulation.environment import fingerprint, numerics
 
     torch.manual_seed(0)
     net = torch.nn.Sequential(torch.nn.Linear(11, 64), torch.nn.Tanh(), torch.nn.Linear(64, 3))
@@ -105,7 +105,7 @@ def numerics_key() -> str:
 
 def recorded(folder: Path) -> Path:
     """Where `folder`'s recordings of this machine's numerics are: CPUs of other instruction sets
-    compute other bits with every version equal (workers/environment.py), so a recording compares
+    compute other bits with every version equal (workers/simulation/environment.py), so a recording compares
     only on a machine that computes as its own did. `folder` holds those of the first machine
     (2026-12-15, an Intel Xeon with AVX-512); `folder/numerics-KEY` those of others, made by the
     same code (the commit named in `folder/numerics-KEY/MADE`) on a machine of that key."""

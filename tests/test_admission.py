@@ -19,10 +19,10 @@ from tests.conftest import ROOT, popen_cli, read_metrics, read_summary, run_cli
 # and counts the jobs it is given.
 FAKER = """
 import sys
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 pin_single_thread()
 import mujoco
-import workers.environment as environment
+import workers.simulation.environment as environment
 import workers.worker as worker
 
 lie, jobs_file, endpoint = sys.argv[1:4]
@@ -124,7 +124,7 @@ def test_allow_mixed_versions_lets_them_in_and_the_run_records_it(sweep_file, tm
 # A real worker process that adds 1 to the returns of every second evaluation job it runs.
 CHEATER = """
 import sys
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 pin_single_thread()
 import workers.worker as worker
 

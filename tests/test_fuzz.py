@@ -31,7 +31,7 @@ from workers.contract.environment import Environment, Probe
 from workers.contract.kinds import Evaluate, Perturb, Ping, Record, Simulate
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.open_loop import OpenLoopPolicy
-from workers.environment import describe
+from workers.simulation.environment import describe
 from workers.simulation.handlers import JobRunner
 
 CASES, CASES_PER_EXAMPLE = 10_000, 10

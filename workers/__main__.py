@@ -1,6 +1,6 @@
 """`python -m workers --connect ENDPOINT`: one worker process (what `choreograph worker` starts)."""
 
-from workers.threads import pin_single_thread
+from workers.simulation.threads import pin_single_thread
 
 pin_single_thread()
 

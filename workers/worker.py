@@ -3,7 +3,7 @@
 The worker declares its job and environment queryables before its liveliness token, so the
 coordinator never sees a member it cannot reach. Its id ends in its Zenoh id, which the coordinator
 checks every reply's sender against. Before the first job, the coordinator asks for its Environment
-(versions and physics fingerprints, workers/environment.py) and sends jobs only if it matches.
+(versions and physics fingerprints, workers/simulation/environment.py) and sends jobs only if it matches.
 Each query carries one encoded job; the reply is its results
 (workers/simulation/handlers.py runs them), or a JobError (sent with `reply_err`) that says why the job could
 not run. Nothing received is executed or unpickled: `wire.decode` validates every message first.
@@ -23,7 +23,7 @@ import zenoh
 
 from workers.contract import environment, keys
 from workers.contract.environment import Probe
-from workers.environment import describe
+from workers.simulation.environment import describe
 from workers.simulation.handlers import JobRunner
 
 
