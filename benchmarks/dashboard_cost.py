@@ -26,7 +26,7 @@ import zenoh  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import local_workers, sweep  # noqa: E402
-from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
+from orchestrator.coordinator import free_loopback_endpoint  # noqa: E402
 from orchestrator.dashboard import Dashboard  # noqa: E402
 from orchestrator.rundir import RunDir  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
@@ -69,7 +69,7 @@ def one_run(folder: Path, with_dashboard: bool) -> tuple[float, list[float]]:
     path.write_text(yaml.safe_dump(SWEEP))
     plan = sweep.load(path)
     trials = [Trial(spec, i) for i, spec in enumerate(plan.trials)]
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
     procs = local_workers.spawn(2, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
     scheduler = Scheduler(zsession)

@@ -30,7 +30,7 @@ import zenoh  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import local_workers  # noqa: E402
-from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
+from orchestrator.coordinator import free_loopback_endpoint  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Ping  # noqa: E402
@@ -68,7 +68,7 @@ def ping(i: int) -> wire.Job:
 
 @contextmanager
 def coordinator() -> Iterator[tuple[zenoh.Session, str]]:
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     session = keys.open_session(keys.config("peer", listen=[endpoint]), "the benchmark's coordinator")
     try:
         yield session, endpoint

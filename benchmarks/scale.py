@@ -42,7 +42,7 @@ import zenoh  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import batching, sweep  # noqa: E402
-from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
+from orchestrator.coordinator import free_loopback_endpoint  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
 from orchestrator.trials import Trial  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
@@ -143,7 +143,7 @@ def _job_id(payload: bytes) -> str:
 def drive(workers: int, per_request_s: float, adaptive: bool, distribution: Path) -> dict[str, float]:
     job_s = batching.job_seconds(workers) if adaptive else batching.JOB_TARGET_S
     rows = max(1, min(round(job_s / per_request_s), wire.MAX_ROWS))
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     session = keys.open_session(keys.config("peer", listen=[endpoint]), "the benchmark's coordinator")
     share = math.ceil(workers / PROCESSES)
     logs = [distribution.with_name(f"stretches-{first}.txt") for first in range(0, workers, share)]

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import certs, local_workers  # noqa: E402
-from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
+from orchestrator.coordinator import free_loopback_endpoint  # noqa: E402
 from orchestrator.imitation import ImitateConfig, resolve  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
@@ -64,7 +64,7 @@ def measure(scheduler: Scheduler) -> tuple[float, float]:
 
 
 def link(name: str, folder: Path) -> tuple[float, float]:
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     coordinator, worker, router = None, None, []
     if name == "tcp":
         conf = keys.config("peer", listen=[endpoint])

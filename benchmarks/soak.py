@@ -36,7 +36,7 @@ import zenoh  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from orchestrator import local_workers  # noqa: E402
-from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
+from orchestrator.coordinator import free_loopback_endpoint  # noqa: E402
 from orchestrator.scheduler import JOB_TIMEOUT_S, Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Ping  # noqa: E402
@@ -63,7 +63,7 @@ def ping(i: int) -> wire.Job:
 
 
 def leg(name: str, jobs: int, job_timeout_s: float) -> None:
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     session = keys.open_session(keys.config("peer", listen=[endpoint]), "the soak's coordinator")
     # The worker's output would interleave with the samples on stdout.
     with open(os.devnull, "w") as quiet:

@@ -11,7 +11,7 @@ import sys
 import mujoco
 
 from orchestrator import local_workers
-from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.coordinator import free_loopback_endpoint
 from orchestrator.scheduler import spot_checked
 from tests.conftest import ROOT, popen_cli, read_metrics, read_summary, run_cli
 
@@ -86,7 +86,7 @@ def _finished_by_honest_workers(
 
 def test_workers_of_other_versions_physics_or_namespace_get_no_job(sweep_file, tmp_path):
     path = sweep_file(seeds=[0])
-    endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
+    endpoint, run_dir = free_loopback_endpoint(), tmp_path / "run"
     coordinator = _run(path, run_dir, endpoint)
     fakers = [_script(FAKER, lie, str(tmp_path / f"{lie}.jobs"), endpoint) for lie in ("mujoco", "physics")]
     # Honest, with every version equal, but its BLAS kernels those of a CPU of 2004 (SSE3), which
@@ -105,7 +105,7 @@ def test_workers_of_other_versions_physics_or_namespace_get_no_job(sweep_file, t
 
 def test_allow_mixed_versions_lets_them_in_and_the_run_records_it(sweep_file, tmp_path):
     path = sweep_file(seeds=[0])
-    endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
+    endpoint, run_dir = free_loopback_endpoint(), tmp_path / "run"
     coordinator = _run(path, run_dir, endpoint, "--allow-mixed-versions")
     faker = _script(FAKER, "mujoco", str(tmp_path / "mujoco.jobs"), endpoint)
     try:
@@ -150,7 +150,7 @@ def test_spot_checks_quarantine_a_worker_that_alters_results_and_the_numbers_sta
     reference = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "reference"))
     assert reference.returncode == 0, reference.stdout + reference.stderr
 
-    endpoint, run_dir = _free_loopback_endpoint(), tmp_path / "run"
+    endpoint, run_dir = free_loopback_endpoint(), tmp_path / "run"
     cheater = _script(CHEATER, endpoint)
     coordinator = popen_cli("run", str(path), "--workers", "0", "--listen", endpoint, "--run-dir", str(run_dir))
     output = _finished_by_honest_workers(coordinator, "joined (1 connected)", 1, endpoint, "choreograph", 2, [cheater])

@@ -11,7 +11,7 @@ import zenoh
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.coordinator import free_loopback_endpoint
 from tests.conftest import run_cli
 from workers.contract import keys
 
@@ -117,7 +117,7 @@ def test_bad_endpoints_namespaces_and_zenoh_configs_are_exit_2_with_the_reason(
 
 
 def test_listening_beyond_this_host_without_tls_warns_and_names_certs_init(sweep_file, tmp_path):
-    port = _free_loopback_endpoint().rsplit(":", 1)[1]
+    port = free_loopback_endpoint().rsplit(":", 1)[1]
     result = run_cli(
         "run",
         str(sweep_file(seeds=[0])),
@@ -138,7 +138,7 @@ def test_a_listener_with_the_workers_key_is_refused_by_workers(tmp_path):
     client use only, so a worker connecting to such a listener refuses it."""
     folder = tmp_path / "certs"
     assert run_cli("certs", "init", str(folder), "--hosts", "127.0.0.1").returncode == 0
-    endpoint = _free_loopback_endpoint().replace("tcp/", "tls/")
+    endpoint = free_loopback_endpoint().replace("tcp/", "tls/")
     impostor = _config(folder / "worker.json5")
     tls = impostor["transport"]["link"]["tls"]
     for name in ("certificate", "private_key"):

@@ -7,7 +7,7 @@ import yaml
 import zenoh
 
 from orchestrator import sweep
-from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.coordinator import free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep_schema import CheckpointSpec
@@ -65,7 +65,7 @@ def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
     [slot] = good.results
     lying = slot.model_copy(update={"final_steps": slot.final_steps[:0], "final_obs": slot.final_obs[:0]})
     forged = wire.encode(good.model_copy(update={"results": (lying,)}))
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
     impostor = zenoh.open(keys.config("client", connect=[endpoint]))
 

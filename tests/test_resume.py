@@ -19,7 +19,7 @@ import yaml
 import zenoh
 
 from orchestrator import local_workers, sweep
-from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.coordinator import free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep_schema import CheckpointSpec
@@ -224,7 +224,7 @@ def test_external_workers_outlive_a_killed_coordinator_and_serve_the_resumed_run
     path = write(tmp_path, CMA, budget={"iterations": 15})
     reference = tmp_path / "reference"
     assert run_cli("run", str(path), "--in-process", "--run-dir", str(reference)).returncode == 0
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     run_dir = tmp_path / "run"
     worker = popen_cli("worker", "--connect", endpoint, "--procs", "1")
     late = None
@@ -309,7 +309,7 @@ def test_resume_refuses_what_it_cannot_honour_with_exit_2(tmp_path):
 def test_a_job_that_crashes_every_worker_it_reaches_fails_its_trial(sweep_file, tmp_path):
     """Peers that die whenever they get a job, respawned as soon as they die: the job runs out of
     attempts instead of looping."""
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
     crasher = (
         "import os, time, zenoh\n"
@@ -346,7 +346,7 @@ def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_s
     reference = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "reference"))
     assert reference.returncode == 0, reference.stdout + reference.stderr
 
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
     hanger = zenoh.open(keys.config("client", connect=[endpoint]))
     held = []  # queries kept open, never answered

@@ -14,7 +14,7 @@ import zenoh
 
 from algorithms.cma_es import CmaEs
 from orchestrator import local_workers, sweep
-from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.coordinator import free_loopback_endpoint
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep_schema import CheckpointSpec
@@ -94,7 +94,7 @@ def test_external_workers_serve_a_workers_0_run_and_one_fails_mid_run(sweep_file
     reference = run_cli("run", str(path), "--workers", "1", "--run-dir", str(tmp_path / "reference"))
     assert reference.returncode == 0, reference.stdout + reference.stderr
 
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     run_dir = tmp_path / "killed"
     coordinator = popen_cli("run", str(path), "--workers", "0", "--listen", endpoint, "--run-dir", str(run_dir))
     supervisors = [popen_cli("worker", "--connect", endpoint, "--procs", "1") for _ in range(2)]
@@ -133,7 +133,7 @@ def test_a_job_failing_inside_a_worker_fails_its_trial_only(sweep_file, tmp_path
     broken = trials[0]
     # A parameter vector the worker cannot map onto the task's policy: the rollout itself fails.
     broken.algorithm = CmaEs(broken.spec.params, 7, broken.info.obs_dim, 0)
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
     procs = local_workers.spawn(1, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
     rundir = RunDir.create(tmp_path / "run", {})

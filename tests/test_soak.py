@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from orchestrator import local_workers
-from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.coordinator import free_loopback_endpoint
 from orchestrator.scheduler import Scheduler
 from workers.contract import keys, wire
 from workers.contract.kinds import Ping
@@ -40,7 +40,7 @@ def ping(i: int) -> wire.Job:
 
 @pytest.fixture
 def scheduler():
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
     scheduler = Scheduler(zsession, job_timeout_s=JOB_TIMEOUT_S)
     procs = local_workers.spawn(1, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)

@@ -11,7 +11,7 @@ import pytest
 import zenoh
 
 from orchestrator import local_workers
-from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.coordinator import free_loopback_endpoint
 from orchestrator.scheduler import Scheduler
 from tests.conftest import pose_as_worker
 from tests.test_protocol import assert_same
@@ -25,7 +25,7 @@ from workers.simulation.handlers import JobRunner
 def cluster(request):
     """A coordinator session with a scheduler and N local worker processes (N from the marker)."""
     count = getattr(request, "param", 1)
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     zsession = zenoh.open(keys.config("peer", listen=[endpoint]))
     scheduler = Scheduler(zsession, job_timeout_s=60)
     procs = local_workers.spawn(count, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
@@ -99,7 +99,7 @@ def test_jobs_of_a_killed_worker_go_to_the_other(cluster):
 
 def test_malformed_replies_are_rejected_and_retried_then_the_job_fails():
     """A peer posing as a worker that answers every job with garbage: nothing of it is accepted."""
-    endpoint = _free_loopback_endpoint()
+    endpoint = free_loopback_endpoint()
     coordinator = zenoh.open(keys.config("peer", listen=[endpoint]))
     impostor = zenoh.open(keys.config("client", connect=[endpoint]))
     here = JobRunner("impostor")
