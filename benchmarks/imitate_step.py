@@ -17,7 +17,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
-from orchestrator.imitation import ImitateConfig, resolve  # noqa: E402
+from orchestrator.motion import ImitateConfig, resolve  # noqa: E402
 from workers.simulation.motion.imitate import Imitation  # noqa: E402
 from workers.simulation.tasks import Task  # noqa: E402
 

@@ -28,7 +28,7 @@ from report import Figures, arguments, describe  # noqa: E402  (benchmarks/repor
 
 from orchestrator import certs, local_workers  # noqa: E402
 from orchestrator.coordinator import free_loopback_endpoint  # noqa: E402
-from orchestrator.imitation import ImitateConfig, resolve  # noqa: E402
+from orchestrator.motion import ImitateConfig, resolve  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
 from workers.contract import keys, wire  # noqa: E402
 from workers.contract.kinds import Evaluate  # noqa: E402

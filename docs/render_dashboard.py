@@ -15,7 +15,7 @@ from pathlib import Path
 
 from rerun.experimental import ViewerClient
 
-from orchestrator import imitation
+from orchestrator import motion
 from orchestrator.dashboard import motion_segment_s, rerun_binary
 from orchestrator.replay import trial_config
 
@@ -29,7 +29,7 @@ def main() -> None:
     args = parser.parse_args()
     folder = args.run_dir / "dashboard"
     folders = [path.parent for path in (args.run_dir / "trials").glob("*/config.yaml")]
-    tasks = [imitation.resolve(trial_config(folder).task) for folder in folders]
+    tasks = [motion.resolve(trial_config(folder).task) for folder in folders]
     kept = [int(p.stem) for p in (folder / "policies").glob("*/*.npz")]
     curves, motion = args.out / f"{args.name}-curves.png", args.out / f"{args.name}-motion.png"
     viewer = ViewerClient.spawn(headless=True, port=9877, hide_welcome_screen=True, executable_path=rerun_binary())

@@ -12,7 +12,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from orchestrator import imitation
+from orchestrator import motion
 from orchestrator.replay import trial_config
 from orchestrator.sweep_schema import TrialConfig
 from workers.contract import wire
@@ -65,7 +65,7 @@ def _pictures(runs: list[dict], out: Path) -> list[str]:
 def _trial(run: dict) -> tuple[Path, TrialConfig, ImitateSpec]:
     folder = run["dir"] / "trials" / "c0-s0"
     config = trial_config(folder)
-    task = imitation.resolve(config.task)
+    task = motion.resolve(config.task)
     assert isinstance(task, ImitateSpec)
     return folder, config, task
 
@@ -143,7 +143,7 @@ def _feedback(runs: list[dict]) -> list[str]:
     ]
     for run in runs:
         folder, config, task = _trial(run)
-        policy = imitation.resolve_policy(config.policy, task)
+        policy = motion.resolve_policy(config.policy, task)
         info = task_info(task)
         with np.load(folder / "best_policy.npz") as saved:
             params = np.concatenate([saved[name].ravel() for name, _ in layout(policy, info.obs_dim, info.act_dim)])

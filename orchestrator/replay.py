@@ -15,7 +15,7 @@ import rerun as rr
 import yaml
 from pydantic import ValidationError
 
-from orchestrator import imitation, scene
+from orchestrator import motion, scene
 from orchestrator.dashboard import motion_blueprint
 from orchestrator.errors import UserError
 from orchestrator.sweep_schema import TrialConfig
@@ -58,8 +58,8 @@ def motion_job(
 ) -> tuple[TrialConfig, wire.Job]:
     path = policy_file(run_dir, trial_id, iteration)
     config = trial_config(run_dir / "trials" / trial_id)
-    task = imitation.resolve(config.task)
-    policy = imitation.resolve_policy(config.policy, task)
+    task = motion.resolve(config.task)
+    policy = motion.resolve_policy(config.policy, task)
     info = task_info(task)
     try:
         with np.load(path, allow_pickle=False) as arrays:

@@ -21,7 +21,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 import algorithms
-from orchestrator import imitation
+from orchestrator import motion
 from orchestrator.errors import UserError
 from orchestrator.schedule import Pbt, ScheduleSpec
 from orchestrator.search import Choice, LogUniform, SearchSpec, Uniform
@@ -170,7 +170,7 @@ def _configuration(
     except ValidationError as exc:
         return [], report.lines_of(exc, ("params",), origins, config.params_model())
     try:
-        task = imitation.resolve(config.task)
+        task = motion.resolve(config.task)
     except UserError as exc:
         return [], [f"{report.where(('task',), origins)}: {exc}"]
     try:
@@ -279,23 +279,23 @@ def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
         raise UserError(f"policy.type: {config.algorithm} takes {', '.join(taken)} policies, not {kind}")
     if TYPES[kind].needs_reference and not isinstance(task, ImitateSpec):
         raise UserError(f"policy.type: a {kind} policy needs a tracking task (task: {{imitate: ...}})")
-    return imitation.resolve_policy(config.policy, task)
+    return motion.resolve_policy(config.policy, task)
 
 
 def _anchor(raw: dict, base: Path) -> None:
     """Relative paths in the task and the policy (and in swept ones) made absolute against the sweep
     file's folder, so the run directory's copy of the sweep names the same files."""
     if "task" in raw:
-        raw["task"] = imitation.anchor_paths(raw["task"], base)
+        raw["task"] = motion.anchor_paths(raw["task"], base)
     if "policy" in raw:
-        raw["policy"] = imitation.anchor_policy(raw["policy"], base)
+        raw["policy"] = motion.anchor_policy(raw["policy"], base)
     sweep = raw.get("sweep")
     for axes in (sweep.get("grid"), sweep.get("zip")) if isinstance(sweep, dict) else ():
         if not isinstance(axes, dict):
             continue
         for key, values in axes.items():
             head, *inside = key.split(".")
-            anchor = {"task": imitation.anchor_paths, "policy": imitation.anchor_policy}.get(head)
+            anchor = {"task": motion.anchor_paths, "policy": motion.anchor_policy}.get(head)
             if anchor is not None and isinstance(values, list):
                 axes[key] = [_anchored(anchor, inside, value, base) for value in values]
 

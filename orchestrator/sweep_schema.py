@@ -21,7 +21,7 @@ from pydantic import (
 )
 
 import algorithms
-from orchestrator.imitation import ImitateConfig
+from orchestrator.motion import ImitateConfig
 from orchestrator.schedule import ScheduleSpec
 from orchestrator.search import SearchSpec
 from workers.contract.policies import PolicySpec

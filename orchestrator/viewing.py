@@ -49,7 +49,7 @@ def replay(args: argparse.Namespace) -> int:
 
 
 def clip_show(args: argparse.Namespace) -> int:
-    from orchestrator import imitation, replay
+    from orchestrator import motion, replay
 
     task: dict[str, Any] = {"imitate": args.clip}
     if args.character is not None:
@@ -60,10 +60,10 @@ def clip_show(args: argparse.Namespace) -> int:
     elif args.joints is not None:
         raise UserError("--joints maps the joints of a --character")
     try:
-        config = imitation.ImitateConfig.model_validate(imitation.anchor_paths(task, Path.cwd()))
+        config = motion.ImitateConfig.model_validate(motion.anchor_paths(task, Path.cwd()))
     except ValidationError as exc:
         raise UserError(f"clip show: {exc.errors()[0]['msg']}") from None
-    spec = imitation.resolve(config)
+    spec = motion.resolve(config)
     assert not isinstance(spec, str)
     rec = _motion_recording(args, f"clip-{args.clip}")
     frames = replay.record_clip(spec, rec)

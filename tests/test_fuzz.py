@@ -23,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from orchestrator.imitation import ImitateConfig, resolve
+from orchestrator.motion import ImitateConfig, resolve
 from tests.test_collect import collect_job
 from tests.test_tracking_methods import WALK
 from workers.contract import environment, wire

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from orchestrator.errors import UserError
-from orchestrator.imitation import ImitateConfig, clip_file, resolve
+from orchestrator.motion import ImitateConfig, clip_file, resolve
 from tests.conftest import read_metrics, run_cli
 from tests.test_resume import write
 from workers.contract import wire

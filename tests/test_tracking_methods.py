@@ -11,7 +11,7 @@ import pytest
 from algorithms.common.interface import TrialShape
 from algorithms.samcon import Samcon, SamconParams
 from orchestrator import sweep
-from orchestrator.imitation import ImitateConfig, clip_file, resolve
+from orchestrator.motion import ImitateConfig, clip_file, resolve
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_dashboard import Recording
 from tests.test_resume import assert_same_results, checkpoint_written, killed_and_resumed, metrics_rows, write

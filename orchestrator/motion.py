@@ -1,4 +1,5 @@
-"""Tracking tasks in sweep files: `task: {imitate: walk}`, read from files and checked here.
+"""Motion on the coordinator's side: tracking tasks in sweep files (`task: {imitate: walk}`), read
+from files and checked here, and a feedback policy's a_hat read from its samcon trial.
 
 A clip is a name (one of the humanoid clips pybullet's data files carry, `choreograph[motion]`) or a
 path to a DeepMimic clip; a character is `humanoid` (choreograph's own, DeepMimic's skeleton) or an
