@@ -76,7 +76,9 @@ def drive(what, adaptive, plan, rundir, serving: ZenohCoordinator | InProcessCoo
     from orchestrator.trials import run_trials
 
     console.print(
-        f"choreograph: {what}; coordinator on [bold]{serving.where}[/bold]; results in {rundir.path}", highlight=False
+        f"choreograph: {what}; coordinator on [bold]{serving.where}[/bold]; results in {rundir.path}",
+        highlight=False,
+        soft_wrap=True,
     )
     trials = adaptive.trials
     expected = adaptive.configurations * len(plan.seeds)
@@ -110,9 +112,18 @@ def drive(what, adaptive, plan, rundir, serving: ZenohCoordinator | InProcessCoo
     console.print(summary_table(rows))
     for line in search_lines(adaptive.summary()):
         console.print(line, highlight=False)
-    console.print(f"results: {rundir.path} (summary.json, trials/<id>/metrics.jsonl, best_policy.npz)", highlight=False)
+    # soft_wrap: a path or command stays on one line, to be copied whole from a log
+    console.print(
+        f"results: {rundir.path} (summary.json, trials/<id>/metrics.jsonl, best_policy.npz)",
+        highlight=False,
+        soft_wrap=True,
+    )
     if reason is not None:
-        console.print(f"[red]stopped:[/red] {reason}; continue with: choreograph resume {rundir.path}", highlight=False)
+        console.print(
+            f"[red]stopped:[/red] {reason}; continue with: choreograph resume {rundir.path}",
+            highlight=False,
+            soft_wrap=True,
+        )
         return 128 + stop.signal if stop.signal is not None else 1
     return 1 if any(row["status"] == "failed" for row in rows) else 0
 

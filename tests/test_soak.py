@@ -1,17 +1,19 @@
 """A short soak: 50,000 empty jobs (`ping`) through the real scheduler and a real worker process,
 and what the coordinator holds after them (benchmarks/soak.py runs the long one).
 
-Two bounds on what grows after a warm-up: our Python heap (tracemalloc), tight, and the process's
-RSS, looser, since it also holds Zenoh's own memory: Zenoh keeps each get's state (~0.8 KB) until
-the get's timeout runs out, answered or not, so a short job timeout here bounds that share.
-Either fails if each job left ~1 KB behind (40 MB over the measured jobs).
+Two bounds on what grows after a warm-up: the blocks Python's allocator holds
+(`sys.getallocatedblocks`: every object and buffer of ours, counted without tracemalloc's tracing,
+which tripled the test's time), tight, and the process's RSS, looser, since it also holds Zenoh's
+own memory: Zenoh keeps each get's state (~0.8 KB) until the get's timeout runs out, answered or
+not, so a short job timeout here bounds that share. The first fails if each job left one object
+behind (40,000 blocks over the measured jobs), the second if each left ~1 KB (40 MB).
 """
 
 from __future__ import annotations
 
 import gc
+import sys
 import time
-import tracemalloc
 
 import pytest
 import zenoh
@@ -25,7 +27,7 @@ from workers.contract.policies.linear import LinearPolicy
 
 JOBS, WARMUP, IN_FLIGHT = 50_000, 10_000, 64
 JOB_TIMEOUT_S = 5.0  # Zenoh's held state plateaus at about this many seconds of gets (~2,000/s here: ~8 MB)
-PYTHON_GROWTH_MB = 2.0  # measured: well under 0.1 MB
+PYTHON_GROWTH_BLOCKS = 10_000  # a quarter of a block per measured job
 RSS_GROWTH_MB = 25.0  # measured: 1-10 MB, Zenoh's share still filling up on a slow machine
 
 
@@ -54,31 +56,27 @@ def scheduler():
 
 
 def test_the_coordinator_holds_no_more_after_50000_jobs_than_after_10000(scheduler):
-    tracemalloc.start()
-    try:
-        sent = done = 0
-        baseline: tuple[float, float] | None = None
-        started = time.monotonic()
-        deadline = started + 120
-        while done < JOBS:
-            assert time.monotonic() < deadline, f"only {done} of {JOBS} jobs done in 120 s"
-            while sent < JOBS and sent - done < IN_FLIGHT:
-                scheduler.submit(ping(sent), (sent,))
-                sent += 1
-            for completion in scheduler.wait(1.0):
-                assert completion.error is None, completion.error
-                done += 1
-            # Warm until Zenoh's held gets have reached their plateau (one timeout's worth).
-            if baseline is None and done >= WARMUP and time.monotonic() - started > JOB_TIMEOUT_S + 1:
-                gc.collect()
-                baseline = tracemalloc.get_traced_memory()[0] / 2**20, rss_mb()
-        assert scheduler.in_flight == 0 and scheduler.queued == 0
-        gc.collect()
-        python_mb, rss = tracemalloc.get_traced_memory()[0] / 2**20, rss_mb()
-    finally:
-        tracemalloc.stop()
+    sent = done = 0
+    baseline: tuple[int, float] | None = None
+    started = time.monotonic()
+    deadline = started + 120
+    while done < JOBS:
+        assert time.monotonic() < deadline, f"only {done} of {JOBS} jobs done in 120 s"
+        while sent < JOBS and sent - done < IN_FLIGHT:
+            scheduler.submit(ping(sent), (sent,))
+            sent += 1
+        for completion in scheduler.wait(1.0):
+            assert completion.error is None, completion.error
+            done += 1
+        # Warm until Zenoh's held gets have reached their plateau (one timeout's worth).
+        if baseline is None and done >= WARMUP and time.monotonic() - started > JOB_TIMEOUT_S + 1:
+            gc.collect()
+            baseline = sys.getallocatedblocks(), rss_mb()
+    assert scheduler.in_flight == 0 and scheduler.queued == 0
+    gc.collect()
+    blocks, rss = sys.getallocatedblocks(), rss_mb()
     assert baseline is not None
-    python_growth, rss_growth = python_mb - baseline[0], rss - baseline[1]
-    print(f"after warm-up: Python heap {python_growth:+.3f} MB, RSS {rss_growth:+.1f} MB ({rss:.1f} MB at the end)")
-    assert python_growth < PYTHON_GROWTH_MB, f"our Python heap grew {python_growth:.2f} MB"
-    assert rss_growth < RSS_GROWTH_MB, f"RSS grew {rss_growth:.1f} MB (Python heap {python_growth:+.2f} MB)"
+    block_growth, rss_growth = blocks - baseline[0], rss - baseline[1]
+    print(f"after warm-up: {block_growth:+d} Python blocks, RSS {rss_growth:+.1f} MB ({rss:.1f} MB at the end)")
+    assert block_growth < PYTHON_GROWTH_BLOCKS, f"Python's allocator holds {block_growth} more blocks"
+    assert rss_growth < RSS_GROWTH_MB, f"RSS grew {rss_growth:.1f} MB ({block_growth:+d} Python blocks)"
