@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/dashboard_cost.py [--json FILE]     # about 3 minutes on 2 cores
 
-The same trial loop as `choreograph run` (run_trials, the scheduler, 2 local worker processes over
+The same trial loop as `choreograph run` (RunLoop, the scheduler, 2 local worker processes over
 Zenoh on loopback), on CMA-ES Hopper-v5 (linear policy, popsize 16, 4 seeds x 320 episodes),
 alternating runs without an observer and with the dashboard (curves, plus motion every 5
 iterations: five times the default rate, so motion jobs are not lost in the noise). Prints the
@@ -28,9 +28,10 @@ from report import Figures, arguments, describe  # noqa: E402  (benchmarks/repor
 from orchestrator import local_workers, sweep  # noqa: E402
 from orchestrator.cli import _free_loopback_endpoint  # noqa: E402
 from orchestrator.dashboard import Dashboard  # noqa: E402
+from orchestrator.loop import RunLoop  # noqa: E402
 from orchestrator.rundir import RunDir  # noqa: E402
 from orchestrator.scheduler import Scheduler  # noqa: E402
-from orchestrator.trials import Trial, run_trials  # noqa: E402
+from orchestrator.trials import Trial  # noqa: E402
 from workers.contract import keys  # noqa: E402
 
 REPEATS = 3
@@ -58,9 +59,9 @@ class Timed:
         self.seconds.append(time.perf_counter() - started)
         return jobs
 
-    def side_done(self, completion):
+    def side_done(self, trial, completion):
         started = time.perf_counter()
-        self.dashboard.side_done(completion)
+        self.dashboard.side_done(trial, completion)
         self.seconds.append(time.perf_counter() - started)
 
 
@@ -79,7 +80,7 @@ def one_run(folder: Path, with_dashboard: bool) -> tuple[float, list[float]]:
     observer = Timed(Dashboard(rundir.path / "dashboard", trials, MOTION_EVERY)) if with_dashboard else None
     started = time.perf_counter()
     try:
-        run_trials(trials, scheduler, rundir, plan.checkpoint, observer=observer)
+        RunLoop(trials).run(scheduler, rundir, plan.checkpoint, observer=observer)
         seconds = time.perf_counter() - started
         if observer is not None:
             observer.dashboard.close()

@@ -7,6 +7,10 @@ have ended, and a milestone is judged once every configuration still in the race
 (its trials wait there meanwhile, checkpointed). On resume the same decisions are made again from
 the checkpointed rows, so a resumed run draws, stops and continues the same trials.
 
+Decisions are returned (orchestrator/decisions.py), never applied here: the run loop applies them
+in order before it asks again, and until then every judgement here sees trials as they will be
+(`_status`).
+
 A grid sweep is one batch of all its configurations; without a schedule nothing waits.
 """
 
@@ -20,13 +24,14 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from orchestrator.decisions import Added, Adopt, Decision, GoOn, Stop, Wait
 from orchestrator.errors import UserError
 from orchestrator.schedule import Halving, Pbt
 from orchestrator.search import Search
 from orchestrator.sweep import Sweep, TrialSpec
+from orchestrator.trial_status import TrialStatus
 from orchestrator.trials import Trial
 
-ENDED = ("finished", "stopped", "failed")
 # A trial made for a spec, at an index: fresh, or restored from its checkpoint (with its rows).
 MakeTrial = Callable[[TrialSpec, int], tuple[Trial, list[dict[str, Any]]]]
 
@@ -53,21 +58,21 @@ class Adaptive:
         self._generation = 0  # population-based training's last decision
         self.make_trial = make_trial
         self.trials: list[Trial] = []
-        self.restored: dict[str, list[dict[str, Any]]] = {}
         self.batches: list[Batch] = []
         self.decisions: list[dict[str, Any]] = []
         self._at: dict[str, dict[int, dict[str, Any]]] = {}  # trial id -> milestone index -> its row there
         self._last: dict[str, dict[str, Any]] = {}  # trial id -> its last row
         self._objectives: dict[int, float] = {}  # told configurations' objectives
-        self._changed: list[Trial] = []
+        self._pending: list[Decision] = []  # since the last hand-over to the loop, in order
+        self._unapplied: dict[str, TrialStatus] = {}  # trial id -> the status those give it
 
     @property
     def configurations(self) -> int:
         """How many the run will have run once done."""
         return len(self.batches[0].configurations) if self.search is None else self.search.spec.trials
 
-    def start(self) -> list[Trial]:
-        """The first batch's trials, and every decision due (on resume: all that were made)."""
+    def start(self) -> list[Decision]:
+        """The first batch's trials (Added), and every decision due (on resume: all that were made)."""
         if self.search is None:
             by_config: dict[int, list[TrialSpec]] = {}
             for spec in self.sweep.trials:
@@ -75,8 +80,7 @@ class Adaptive:
             self._open([*by_config], [specs[0].varied for specs in by_config.values()], list(by_config.values()))
         else:
             self._draw()
-        self.advance()
-        return self.trials
+        return self.advance()
 
     def iterated(self, trial: Trial, row: dict[str, Any]) -> None:
         """A trial's new metrics row."""
@@ -90,45 +94,53 @@ class Adaptive:
             for k in range(1, row[self.pbt.row_key] // self.pbt.interval + 1):
                 reached.setdefault(k, row)
 
-    def advance(self) -> list[Trial]:
-        """Make every decision that is due; returns the trials it added (a new batch)."""
-        added = []
+    def advance(self) -> list[Decision]:
+        """Every decision that is due (a new batch's trials among them), in the order made; the
+        loop applies them all before it calls again."""
         while self.batches:
             batch = self.batches[-1]
             self._judge(batch)
             self._gate(batch)
             self._evolve(batch)
-            if batch.told or not all(trial.status in ENDED for trial in batch.all_trials()):
+            if batch.told or not all(self._status(trial).ended for trial in batch.all_trials()):
                 break
             self._tell(batch)
             if self.search is None or self.search.done:
                 break
-            added += self._draw()
-        return added
+            self._draw()
+        pending, self._pending, self._unapplied = self._pending, [], {}
+        return pending
+
+    def _emit(self, decision: Decision, status: TrialStatus | None = None) -> None:
+        """Hand `decision` to the loop at the end of this call; until then `_status` reads as if applied."""
+        self._pending.append(decision)
+        if status is not None:
+            self._unapplied[decision.trial.spec.id] = status
+
+    def _status(self, trial: Trial) -> TrialStatus:
+        return self._unapplied.get(trial.spec.id, trial.status)
 
     # -- batches -------------------------------------------------------------------------------
 
-    def _draw(self) -> list[Trial]:
+    def _draw(self) -> None:
         assert self.search is not None
         first = sum(len(batch.configurations) for batch in self.batches)
         varied = self.search.ask()
         indices = list(range(first, first + len(varied)))
-        return self._open(indices, varied, [self.sweep.configure(i, v) for i, v in zip(indices, varied)])
+        self._open(indices, varied, [self.sweep.configure(i, v) for i, v in zip(indices, varied)])
 
-    def _open(self, indices: list[int], varied: list[dict[str, Any]], specs: list[list[TrialSpec]]) -> list[Trial]:
+    def _open(self, indices: list[int], varied: list[dict[str, Any]], specs: list[list[TrialSpec]]) -> None:
         batch = Batch(indices, varied)
         self.batches.append(batch)
-        added = []
         for index, seeds in zip(indices, specs):
             for spec in seeds:
                 trial, rows = self.make_trial(spec, len(self.trials))
                 self.trials.append(trial)
                 batch.trials.setdefault(index, []).append(trial)
-                self.restored[spec.id] = rows
+                ending = trial.ending()  # a restored trial's own state may end it as it joins
+                self._emit(Added(trial, rows), None if ending is None else ending[0])
                 for row in rows:
                     self.iterated(trial, row)
-                added.append(trial)
-        return added
 
     def _tell(self, batch: Batch) -> None:
         """The batch's objectives, to the search if there is one, and to the best so far."""
@@ -177,7 +189,7 @@ class Adaptive:
                 self._decide(batch, group, m, racing)
 
     def _reached_or_ended(self, trial: Trial, m: int) -> bool:
-        return m in self._at.get(trial.spec.id, {}) or trial.status in ENDED
+        return m in self._at.get(trial.spec.id, {}) or self._status(trial).ended
 
     def _value_at(self, trials: list[Trial], m: int) -> float:
         assert self.schedule is not None
@@ -208,8 +220,8 @@ class Adaptive:
             why = f"{where}: {schedule.metric} {values[p]:.4g} ranked {rank} of {len(ranked)} (kept {len(kept)})"
             batch.cut[config] = why
             for trial in batch.trials[config]:
-                if trial.status not in ENDED and trial.spec.id not in schedule.continued:
-                    trial.status, trial.reason = "stopped", why
+                if not self._status(trial).ended and trial.spec.id not in schedule.continued:
+                    self._emit(Stop(trial, why), TrialStatus.STOPPED)
         self.decisions.append(
             {
                 "batch": len(self.batches) - 1,
@@ -235,12 +247,18 @@ class Adaptive:
                 if (group, m) not in batch.decided
             ]
             for trial in batch.trials[config]:
-                if trial.status in ENDED or trial.status == "interrupted":
-                    continue
-                if any(m in self._at.get(trial.spec.id, {}) for m in due):
-                    trial.status = "waiting"
-                elif trial.status == "waiting":
-                    trial.status = "running"
+                self._hold(trial, any(m in self._at.get(trial.spec.id, {}) for m in due))
+
+    def _hold(self, trial: Trial, due: bool) -> None:
+        """An active trial waits where a decision it must go through is due; a waiting one whose
+        decisions are made goes on."""
+        status = self._status(trial)
+        if not status.active:
+            return
+        if due and status != TrialStatus.WAITING:
+            self._emit(Wait(trial), TrialStatus.WAITING)
+        elif not due and status == TrialStatus.WAITING:
+            self._emit(GoOn(trial), TrialStatus.RUNNING)
 
     # -- population-based training -------------------------------------------------------------
 
@@ -250,18 +268,13 @@ class Adaptive:
         if pbt is None:
             return
         trials = batch.all_trials()
-        while all(self._generation + 1 in self._at.get(t.spec.id, {}) or t.status in ENDED for t in trials):
+        while all(self._generation + 1 in self._at.get(t.spec.id, {}) or self._status(t).ended for t in trials):
             if not any(self._generation + 1 in self._at.get(t.spec.id, {}) for t in trials):
                 break
             self._generation += 1
             self._exploit(trials, self._generation)
         for trial in trials:
-            if trial.status in ENDED or trial.status == "interrupted":
-                continue
-            if self._generation + 1 in self._at.get(trial.spec.id, {}):
-                trial.status = "waiting"
-            elif trial.status == "waiting":
-                trial.status = "running"
+            self._hold(trial, self._generation + 1 in self._at.get(trial.spec.id, {}))
 
     def _exploit(self, trials: list[Trial], k: int) -> None:
         pbt = self.pbt
@@ -272,7 +285,7 @@ class Adaptive:
             t
             for t in trials
             if t.spec.id in at
-            and not (t.status in ENDED and self._last[t.spec.id]["iteration"] == at[t.spec.id]["iteration"])
+            and not (self._status(t).ended and self._last[t.spec.id]["iteration"] == at[t.spec.id]["iteration"])
         ]
         values = {t.spec.id: _metric(at[t.spec.id], pbt.metric) for t in racing}
         sign = -1.0 if pbt.mode == "max" else 1.0
@@ -298,9 +311,7 @@ class Adaptive:
             params = _perturbed(donor.params, factors)
             entry |= {"params": {f"params.{key}": getattr(params, key) for key in _names(factors)}}
             entry |= {pbt.metric: _json(values[trial.spec.id]), f"copied_{pbt.metric}": _json(values[donor.spec.id])}
-            trial.adopt(donor.algorithm.state_dict(), params, k)
-            trial.lineage.append(entry)
-            self._changed.append(trial)
+            self._emit(Adopt(trial, donor.algorithm.state_dict(), params, k, entry))
         self.decisions.append(
             {
                 "generation": k,
@@ -309,11 +320,6 @@ class Adaptive:
                 "copied": copied,
             }
         )
-
-    def changed(self) -> list[Trial]:
-        """Trials whose state a decision changed since the last call: to checkpoint before any goes on."""
-        changed, self._changed = self._changed, []
-        return changed
 
     # -- what status shows ---------------------------------------------------------------------
 
@@ -327,9 +333,9 @@ class Adaptive:
                 trials = batch.trials[config]
                 if config in batch.cut:
                     states["stopped"] += 1
-                elif all(t.status == "failed" for t in trials):
+                elif all(self._status(t) == TrialStatus.FAILED for t in trials):
                     states["failed"] += 1
-                elif all(t.status in ENDED for t in trials):
+                elif all(self._status(t).ended for t in trials):
                     states["done"] += 1
                 else:
                     states["running"] += 1

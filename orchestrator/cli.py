@@ -283,6 +283,7 @@ def _run(args: argparse.Namespace) -> int:
     stop = _Stop.install()
     from orchestrator import sweep
     from orchestrator.adaptive import Adaptive
+    from orchestrator.loop import RunLoop
     from orchestrator.rundir import RunDir, default_path
     from orchestrator.trials import Trial
 
@@ -290,7 +291,8 @@ def _run(args: argparse.Namespace) -> int:
     serving = _serving(args)
     _live(args).check()
     adaptive = Adaptive(plan, lambda spec, index: (Trial(spec, index), []))
-    trials = adaptive.start()
+    loop = RunLoop(adaptive)
+    trials = loop.trials
     serving.open()
     try:
         rundir = RunDir.create(args.run_dir or default_path(plan.name), plan.resolved)
@@ -300,13 +302,14 @@ def _run(args: argparse.Namespace) -> int:
     what = f"{len(trials)} trials of {args.sweep}"
     if plan.search is not None:
         what = f"a search of {plan.search.trials} configurations x {len(plan.seeds)} seeds of {args.sweep}"
-    return _drive(what, adaptive, plan, rundir, serving, args, stop)
+    return _drive(what, adaptive, loop, plan, rundir, serving, args, stop)
 
 
 def _resume(args: argparse.Namespace) -> int:
     stop = _Stop.install()
     from orchestrator import resume
     from orchestrator.adaptive import Adaptive, check_recorded
+    from orchestrator.loop import RunLoop
     from orchestrator.rundir import RunDir, read_search
 
     add_seeds = resume.parse_seeds(args.add_seeds) if args.add_seeds else []
@@ -317,7 +320,8 @@ def _resume(args: argparse.Namespace) -> int:
         ran, plan = resume.load(rundir, args.override, add_seeds, args.go_on)
         restorer = resume.Restorer(ran, rundir, _warn)
         adaptive = Adaptive(plan, restorer)
-        trials = adaptive.start()
+        loop = RunLoop(adaptive)  # the trials as their checkpoints and the decisions made again leave them
+        trials = loop.trials
         check_recorded(adaptive, read_search(rundir.path))
         restorer.settle()
         rundir.write_sweep(plan.resolved)
@@ -327,7 +331,7 @@ def _resume(args: argparse.Namespace) -> int:
         raise
     todo = sum(trial.active for trial in trials)
     what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
-    return _drive(what, adaptive, plan, rundir, serving, args, stop)
+    return _drive(what, adaptive, loop, plan, rundir, serving, args, stop)
 
 
 def _live(args: argparse.Namespace):
@@ -449,20 +453,20 @@ class _Zenoh:
         self.session.close()
 
 
-def _drive(what, adaptive, plan, rundir, serving: _Zenoh | _InProcess, args, stop: _Stop) -> int:
+def _drive(what, adaptive, loop, plan, rundir, serving: _Zenoh | _InProcess, args, stop: _Stop) -> int:
     """Serve the trials until they end or a stop."""
     from orchestrator.dashboard import Dashboard
     from orchestrator.progress import Progress, search_lines, summary_table
-    from orchestrator.trials import run_trials
+    from orchestrator.trial_status import TrialStatus
 
     console.print(
         f"choreograph: {what}; coordinator on [bold]{serving.where}[/bold]; results in {rundir.path}", highlight=False
     )
-    trials = adaptive.trials
+    trials = loop.trials
     expected = adaptive.configurations * len(plan.seeds)
     dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, _live(args), expected)
     for trial in trials:
-        dashboard.replay(trial, adaptive.restored[trial.spec.id])
+        dashboard.replay(trial, loop.restored[trial.spec.id])
     executor = serving.start(rundir, plan.tasks, plan.verify.fraction)
 
     def stopping() -> str | None:
@@ -472,15 +476,8 @@ def _drive(what, adaptive, plan, rundir, serving: _Zenoh | _InProcess, args, sto
 
     try:
         with Progress(trials, executor, serving.where, console) as progress:
-            reason = run_trials(
-                trials,
-                executor,
-                rundir,
-                plan.checkpoint,
-                on_tick=progress.tick,
-                stop=stopping,
-                observer=dashboard,
-                conductor=adaptive,
+            reason = loop.run(
+                executor, rundir, plan.checkpoint, on_tick=progress.tick, stop=stopping, observer=dashboard
             )
     finally:
         dashboard.close()
@@ -494,7 +491,7 @@ def _drive(what, adaptive, plan, rundir, serving: _Zenoh | _InProcess, args, sto
     if reason is not None:
         console.print(f"[red]stopped:[/red] {reason}; continue with: choreograph resume {rundir.path}", highlight=False)
         return 128 + stop.signal if stop.signal is not None else 1
-    return 1 if any(row["status"] == "failed" for row in rows) else 0
+    return 1 if any(row["status"] == TrialStatus.FAILED for row in rows) else 0
 
 
 class _Stop:
@@ -599,13 +596,14 @@ def _status(args: argparse.Namespace) -> int:
         read_summary,
         worker_events,
     )
+    from orchestrator.trial_status import TrialStatus
 
     rows = read_summary(args.run_dir)
     holder = lock_holder(args.run_dir)
     for row in rows:
-        if holder is None and row["status"] in ("pending", "running", "waiting"):
-            row["status"] = "interrupted"  # its coordinator died without saying so
-        if row["status"] in ("interrupted", "failed"):
+        if holder is None and TrialStatus(row["status"]).active:
+            row["status"] = TrialStatus.INTERRUPTED  # its coordinator died without saying so
+        if row["status"] in (TrialStatus.INTERRUPTED, TrialStatus.FAILED):
             found = latest_checkpoint(args.run_dir / "trials" / row["id"] / "checkpoints", lambda text: None)
             start = f"iteration {found[0]['iteration']}" if found else "the start"
             row["status"] += f" (resumable from {start})"
@@ -644,7 +642,7 @@ def _replay(args: argparse.Namespace) -> int:
 
     config, job = replay.motion_job(args.run_dir, args.trial, args.iteration, args.seed)
     rec = _motion_recording(args, f"replay-{args.trial}-{args.iteration}-{args.seed}")
-    motion = replay.record(config, job, rec)
+    motion = replay.record(args.trial, config, job, rec)
     rec.flush(timeout_sec=10.0)
     console.print(
         f"replay of {args.trial} ({'iteration ' + str(args.iteration) if args.iteration is not None else 'best'}"

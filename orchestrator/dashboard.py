@@ -158,7 +158,7 @@ class Dashboard:
         self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {}
         self._models = {task: Task(task).env for task in {t.spec.task for t in trials}}
         self.segment_s = motion_segment_s(self._models)
-        self._motions: dict[str, tuple[Trial, int, int]] = {}  # motion job id -> (trial, iteration, env steps)
+        self._motions: dict[str, tuple[int, int]] = {}  # motion job id -> (iteration, env steps)
         self.curves.send_blueprint(_curves_blueprint(any(_tracking(t) for t in trials)))
         first = trials[0]
         track = scene.body_paths(self._models[first.spec.task].model, f"motion/{first.spec.id}")[1]
@@ -249,8 +249,8 @@ class Dashboard:
         pending = self._pending[_config_of(trial)]
         pending.setdefault(row["iteration"], {})[trial.spec.id] = (_num(row["best_return"]), _num(row["mean_return"]))
 
-    def side_done(self, completion: Completion) -> None:
-        trial, iteration, env_steps = self._motions.pop(completion.job_id)
+    def side_done(self, trial: Trial, completion: Completion) -> None:
+        iteration, env_steps = self._motions.pop(completion.job_id)
         if completion.reply is None:
             print(
                 f"choreograph: motion of {trial.spec.id} at iteration {iteration}: {completion.error}", file=sys.stderr
@@ -280,7 +280,7 @@ class Dashboard:
         folder.mkdir(parents=True, exist_ok=True)
         write_atomic(folder / f"{iteration:08d}.npz", kept.getvalue())
         job_id = f"{trial.spec.id}/motion/i{iteration}"
-        self._motions[job_id] = (trial, iteration, trial.env_steps)
+        self._motions[job_id] = (iteration, trial.env_steps)
         seed = int(np.random.SeedSequence([trial.spec.seed, iteration]).generate_state(1)[0] % 2**31)
         record = Record(
             params=policy.params, obs_mean=policy.obs_mean, obs_std=policy.obs_std, obs_clip=policy.obs_clip, seed=seed
@@ -343,7 +343,7 @@ def _plotted(trial: Trial) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 
 def _config_of(trial: Trial) -> str:
-    return trial.spec.id.split("-", 1)[0]
+    return f"c{trial.spec.configuration}"
 
 
 def _band(values: np.ndarray) -> list[float]:

@@ -88,12 +88,12 @@ def motion_job(
     return config, job
 
 
-def record(config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recorded:
-    """Roll the policy out and log its scene and motion to `rec`, with a view that follows it."""
+def record(trial_id: str, config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recorded:
+    """Roll the trial's policy out and log its scene and motion to `rec`, with a view that follows it."""
     [motion] = JobRunner("replay").run(job).results
     assert isinstance(motion, Recorded)
     task = Task(job.task)
-    root = f"motion/{job.job_id.split('/')[0]}"
+    root = f"motion/{trial_id}"
     tracking = isinstance(job.task, ImitateSpec)
     rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1], tracking=tracking))
     scene.log_scene(rec, root, task.env.model, tracking)

@@ -17,9 +17,10 @@ import yaml
 import algorithms
 from orchestrator import sweep
 from orchestrator.errors import UserError
-from orchestrator.rundir import SWEEP, RunDir, read_summary
+from orchestrator.rundir import SWEEP, RunDir, latest_checkpoint, read_summary
 from orchestrator.schedule import Halving
-from orchestrator.trials import Trial, budget_used, restore_trial, settle_trial, trial_shape
+from orchestrator.trial_status import TrialStatus
+from orchestrator.trials import Trial, budget_used, trial_shape
 
 CHANGEABLE = ("budget", "checkpoint", "dashboard", "verify")
 
@@ -62,7 +63,9 @@ def _continued(ran: sweep.Sweep, rundir: RunDir, go_on: str) -> list[str]:
         raise UserError("--continue: this run has no successive_halving or hyperband schedule that stops trials")
     rows = {row["id"]: row for row in read_summary(rundir.path)}
     stopped = [
-        i for i, row in rows.items() if row["status"] == "stopped" and row.get("reason", "").startswith(schedule.type)
+        i
+        for i, row in rows.items()
+        if row["status"] == TrialStatus.STOPPED and row.get("reason", "").startswith(schedule.type)
     ]
     asked = stopped if go_on == "stopped" else [part.strip() for part in go_on.split(",") if part.strip()]
     for trial in asked:
@@ -77,11 +80,45 @@ def _continued(ran: sweep.Sweep, rundir: RunDir, go_on: str) -> list[str]:
     return list(dict.fromkeys([*schedule.continued, *asked]))
 
 
+def restore_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Put a trial back where its newest intact checkpoint left it (or at the start when it has
+    none), in memory only; returns its metrics rows up to there. Writes nothing, so a resume
+    refused afterwards leaves the run directory as it was."""
+    found = latest_checkpoint(rundir.checkpoint_dir(trial.spec.id), warn)
+    if found is None:
+        return []
+    meta, state = found
+    path = rundir.checkpoint_dir(trial.spec.id) / f"{meta['iteration']:08d}.ckpt"
+    for key, value in trial.checkpoint_meta().items():
+        if meta.get(key) == value:
+            continue
+        if key == "inputs":
+            raise UserError(
+                f"{path}: the clip, character or a_hat files of trial {trial.spec.id} changed since this "
+                "checkpoint was written; restore them to resume"
+            )
+        raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")
+    try:
+        trial.restore(state)
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError, RuntimeError) as exc:  # intact, not its state
+        raise UserError(f"{path}: does not fit trial {trial.spec.id}: {type(exc).__name__}: {exc}") from None
+    return rundir.checkpointed_metrics(trial.spec.id, trial.iteration)
+
+
+def settle_trial(trial: Trial, rundir: RunDir) -> None:
+    """Make a restored trial's files match its state: metrics cut back to its iteration, policy
+    files as of then."""
+    rundir.cut_metrics(trial.spec.id, trial.iteration)
+    for name, policy in trial.algorithm.policies().items():
+        rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
+
+
 class Restorer:
     """Makes the continued run's trials (as orchestrator/adaptive.py asks for them), each put back
-    where its newest checkpoint left it and checked against what ran. Until `settle()`, nothing is
-    written, so a resume refused on any trial leaves the run directory as it was; trials made after
-    (a search's later batches) settle at once."""
+    where its newest checkpoint left it and checked against what ran, with its rows up to there:
+    adaptive.py hands them to the run loop as trials added, which settles their status (one its
+    state ends joins ended). Until `settle()`, nothing is written, so a resume refused on any trial
+    leaves the run directory as it was; trials made after (a search's later batches) settle at once."""
 
     def __init__(self, ran: sweep.Sweep, rundir: RunDir, warn: Callable[[str], None]):
         self.ran_budget = sweep.Budget.model_validate(ran.resolved["budget"])

@@ -34,6 +34,7 @@ import yaml
 
 from orchestrator import checkpoints
 from orchestrator.errors import UserError
+from orchestrator.trial_status import TrialStatus
 
 SUMMARY = "summary.json"
 SWEEP = "sweep.yaml"
@@ -276,6 +277,8 @@ def read_summary(path: Path) -> list[dict[str, Any]]:
         if not (isinstance(row, dict) and all(isinstance(row.get(key), kind) for key, kind in _SUMMARY_ROW.items())):
             expected = ", ".join(f"{key} ({kind.__name__})" for key, kind in _SUMMARY_ROW.items())
             raise UserError(f"{summary}: trials[{i}]: expected an object with {expected}")
+        if row["status"] not in tuple(TrialStatus):
+            raise UserError(f"{summary}: trials[{i}]: status {row['status']!r} is none of {', '.join(TrialStatus)}")
     return data["trials"]
 
 

@@ -1,17 +1,13 @@
-"""The trial loop: algorithms ask, workers roll out, results are told back in request order.
+"""A trial: one configuration and seed, its algorithm, its counts and its status.
 
 An iteration's requests may be of several kinds; consecutive requests of one kind that agree on
-their shared fields travel in one job. All trials of a sweep run at once: each holds at most one
-iteration of jobs in the executor, which serves the trials that are furthest behind first (by
-iteration, then trial number).
-Trials thus advance together, and to the end of the run other trials' jobs fill the gaps that one
-iteration's stragglers would leave on idle workers. A trial's numbers depend only on its config
-and seed: results are applied in request order whatever order replies arrive in.
+their shared fields travel in one job. A trial's numbers depend only on its config and seed: its
+results are told back in request order whatever order replies arrive in.
 
 A trial ends at its budget ("finished"), or earlier when its algorithm's `stop()` gives a reason
-("stopped"). Every `checkpoint.every` iterations, at its end, and when the run stops early, a
-trial's state as of its last completed iteration goes to a checkpoint. A resumed trial continues
-from there exactly: the iterations after it are computed again, with the same numbers.
+("stopped"). Its state as of its last completed iteration (`state()`) is what a checkpoint holds;
+a trial restored from it continues exactly. Its status changes only through its own methods, which
+the run loop (orchestrator/loop.py) calls.
 """
 
 from __future__ import annotations
@@ -19,27 +15,20 @@ from __future__ import annotations
 import copy
 import hashlib
 import time
-from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, TypeAdapter
 
 import algorithms
 from algorithms.common.interface import Policy, TrialShape
-from orchestrator import checkpoints
 from orchestrator.batching import requests_per_job
-from orchestrator.errors import UserError
-from orchestrator.executor import Completion, Executor
-from orchestrator.rundir import RunDir, latest_checkpoint
-from orchestrator.sweep import Budget, CheckpointSpec, TrialSpec
+from orchestrator.sweep import Budget, TrialSpec
+from orchestrator.trial_status import TrialStatus
 from workers.contract import wire
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import PolicySpec, num_params, unflatten
 from workers.simulation.tasks import task_info
-
-SUMMARY_EVERY_S = 2.0
-SIDE_JOBS_WAIT_S = 30.0
 
 
 def trial_shape(spec: TrialSpec) -> TrialShape:
@@ -66,7 +55,7 @@ class Trial:
         self.algorithm = algorithms.get(spec.config.algorithm).build(spec.params, trial_shape(spec))
         self.generation = 0  # population-based training's last decision this trial went through
         self.lineage: list[dict[str, Any]] = []  # whom it copied, when, with which params
-        self.status = "pending"
+        self.status = TrialStatus.PENDING
         self.reason: str | None = None
         self.iteration = self.episodes = self.env_steps = 0
         self.best_return: float | None = None
@@ -88,7 +77,7 @@ class Trial:
 
     @property
     def active(self) -> bool:
-        return self.status in ("pending", "running", "waiting")
+        return self.status.active
 
     def job_ids(self) -> list[str]:
         return list(self._jobs)
@@ -100,7 +89,7 @@ class Trial:
         requests of the kind took in the last iteration; it never changes a number.
         """
         if self.started_at is None:
-            self.started_at, self.status = time.monotonic() - self.elapsed_s, "running"
+            self.started_at, self.status = time.monotonic() - self.elapsed_s, TrialStatus.RUNNING
         requests = list(self.algorithm.ask())
         self._results = [None] * len(requests)
         self._jobs, self._kinds = {}, {}
@@ -152,15 +141,43 @@ class Trial:
             "elapsed_s": round(self.elapsed_s, 3),
             "wall_time": round(time.time(), 3),
         }
-        self._settle_status()
+        self.settle()
         return row, told.changed
 
-    def _settle_status(self) -> None:
-        """Finished at the budget; stopped earlier when the algorithm says why."""
+    def ending(self) -> tuple[TrialStatus, str | None] | None:
+        """What its own state says: finished at the budget, stopped earlier when the algorithm says
+        why (with the reason); None while it goes on, and before its first iteration."""
+        if not self.iteration:
+            return None
         if self.budget_reached():
-            self.status = "finished"
-        elif (reason := self.algorithm.stop()) is not None:
-            self.status, self.reason = "stopped", reason
+            return TrialStatus.FINISHED, None
+        reason = self.algorithm.stop()
+        return None if reason is None else (TrialStatus.STOPPED, reason)
+
+    def settle(self) -> None:
+        """End the trial if its own state says so (after an iteration, or restored)."""
+        if (ending := self.ending()) is not None:
+            self.status, self.reason = ending
+
+    def wait(self) -> None:
+        self.status = TrialStatus.WAITING
+
+    def go_on(self) -> None:
+        self.status = TrialStatus.RUNNING
+
+    def stop(self, reason: str) -> None:
+        """Ended before its budget by a schedule (its own algorithm's reasons come by `settle`)."""
+        self.status, self.reason = TrialStatus.STOPPED, reason
+
+    def fail(self, reason: str) -> None:
+        self.status, self.reason = TrialStatus.FAILED, reason
+        if self.started_at is not None:
+            self.elapsed_s = time.monotonic() - self.started_at
+
+    def interrupt(self) -> None:
+        """The run stops before the trial ended."""
+        if self.active:
+            self.status = TrialStatus.INTERRUPTED
 
     def budget_used(self) -> float:
         """How far along the budget the trial is: 1.0 once any of its limits is reached."""
@@ -186,6 +203,8 @@ class Trial:
         }
 
     def restore(self, state: dict[str, Any]) -> None:
+        """Continue from a checkpoint's state (a fresh trial's: it stays pending until the run loop
+        settles it as it joins)."""
         # Checkpoints of earlier releases hold none of these: their params were the spec's.
         if "params" in state:
             self._rebuild(type(self.params).model_validate(state["params"]))
@@ -196,16 +215,16 @@ class Trial:
         self.elapsed_s = state["elapsed_s"]
         # Only a hint for batching, which changes no number: checkpoints before v2 held one float.
         self._seconds_per_request = dict(state.get("seconds_per_request", {}))
-        self.status, self.reason = "pending", None
-        if self.iteration:
-            self._settle_status()
+        self.checkpoint = self.iteration
 
-    def adopt(self, algorithm_state: dict[str, Any], params: BaseModel, generation: int) -> None:
+    def adopt(self, algorithm_state: dict[str, Any], params: BaseModel, generation: int, entry: dict[str, Any]) -> None:
         """Continue from another trial's algorithm state, with these params (population-based
-        training's exploit and explore); the trial's own counts and rows stay its own."""
+        training's exploit and explore), `entry` saying so in its lineage; the trial's own counts
+        and rows stay its own."""
         self._rebuild(params)
         self.algorithm.load_state_dict(algorithm_state)
         self.generation = generation
+        self.lineage.append(entry)
 
     def _rebuild(self, params: BaseModel) -> None:
         if params != self.params:
@@ -218,11 +237,6 @@ class Trial:
         files held (the clip, the character, a feedback policy's a_hat)."""
         meta = {"trial": self.spec.id, "config": self.spec.config.model_dump(mode="json", exclude={"budget"})}
         return meta if self._inputs is None else meta | {"inputs": self._inputs}
-
-    def fail(self, reason: str) -> None:
-        self.status, self.reason = "failed", reason
-        if self.started_at is not None:
-            self.elapsed_s = time.monotonic() - self.started_at
 
     def policy_arrays(self, policy: Policy) -> dict[str, np.ndarray | np.generic]:
         """A policy as plain numpy arrays (layers, normalizer, action bounds, algorithm extras)."""
@@ -258,202 +272,6 @@ class Trial:
         return row
 
 
-class Observer(Protocol):
-    def added(self, trial: Trial, rows: list[dict[str, Any]]) -> None:
-        """A trial that joined the run while it goes (a search's next batch), with its restored rows."""
-
-    def copied(self, trial: Trial, entry: dict[str, Any]) -> None:
-        """A trial continued from another's state (population-based training): its lineage entry."""
-
-    def iteration(self, trial: Trial, row: dict[str, Any]) -> list[wire.Job]:
-        """A trial's metrics row, as it goes to metrics.jsonl; returns side jobs to run for it,
-        outside any trial's numbers (the dashboard's motion recordings)."""
-
-    def side_done(self, completion: Completion) -> None:
-        """A side job came back (or failed: completion.error)."""
-
-
-class Conductor(Protocol):
-    """What decides which trials run and which wait (orchestrator/adaptive.py)."""
-
-    trials: list[Trial]
-    restored: dict[str, list[dict[str, Any]]]
-
-    def iterated(self, trial: Trial, row: dict[str, Any]) -> None: ...
-
-    def advance(self) -> list[Trial]: ...
-
-    def changed(self) -> list[Trial]: ...
-
-    def summary(self) -> dict[str, Any] | None: ...
-
-
 def budget_used(budget: Budget, iteration: int, episodes: int, env_steps: int) -> float:
     pairs = ((budget.episodes, episodes), (budget.env_steps, env_steps), (budget.iterations, iteration))
     return max(used / limit for limit, used in pairs if limit is not None)
-
-
-def run_trials(
-    trials: list[Trial],
-    executor: Executor,
-    rundir: RunDir,
-    checkpoint: CheckpointSpec,
-    on_tick: Callable[[], None] = lambda: None,
-    stop: Callable[[], str | None] = lambda: None,
-    observer: Observer | None = None,
-    conductor: Conductor | None = None,
-) -> str | None:
-    """Drive every active trial to its budget (or failure). `stop` is asked between events; when
-    it gives a reason, every trial's last completed iteration is checkpointed, the unfinished ones
-    are marked interrupted, and that reason is returned (None when all trials ended).
-
-    `observer` sees every metrics row and may ask for side jobs, which run at the priority of the
-    trial's next iteration and are waited for (up to SIDE_JOBS_WAIT_S) once the trials end.
-    `conductor` (whose `trials` are `trials`) may add trials, make some wait and stop others; a
-    trial that waits is checkpointed first."""
-    by_id: dict[str, Trial] = {}
-    side: set[str] = set()  # side jobs in flight
-    # Each trial's state as of its last completed iteration, until a checkpoint holds it.
-    unsaved: dict[str, dict[str, Any]] = {}
-
-    def join(new: list[Trial]) -> None:
-        for trial in new:
-            by_id[trial.spec.id] = trial
-            rundir.start_trial(trial.spec.id, trial.spec.config.model_dump(mode="json") | {"seed": trial.spec.seed})
-
-    def summary() -> None:
-        rundir.write_summary([t.summary() for t in trials], conductor.summary() if conductor else None)
-
-    def settle() -> bool:
-        """Decisions, checkpoints of trials that wait or ended, and the next iteration of the
-        others; True when a checkpoint was written."""
-        saved = False
-        if conductor is not None:
-            new = conductor.advance()
-            join(new)
-            for trial in new:
-                if observer is not None:
-                    observer.added(trial, conductor.restored[trial.spec.id])
-            for trial in conductor.changed():  # saved before any trial goes on: resume re-makes nothing
-                saved |= _save(trial, trial.state(), rundir, checkpoint)
-                unsaved.pop(trial.spec.id, None)
-                if observer is not None:
-                    observer.copied(trial, trial.lineage[-1])
-        for trial in trials:
-            if trial.status == "waiting" or not trial.active:
-                saved |= _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
-            elif trial.status in ("pending", "running") and not trial.job_ids():
-                _submit(trial, executor)
-        return saved
-
-    join(trials)
-    settle()
-    summary()
-    last_summary = time.monotonic()
-    reason = None
-    while any(trial.active for trial in trials):
-        reason = stop()
-        if reason is not None:
-            break
-        for done in executor.wait(0.25):
-            if done.job_id in side and observer is not None:
-                side.discard(done.job_id)
-                observer.side_done(done)
-                continue
-            trial = by_id[done.job_id.split("/", 1)[0]]
-            if not trial.active:
-                continue
-            if done.error is not None:
-                executor.cancel(trial.job_ids())
-                trial.fail(f"job {done.job_id}: {done.error}")
-                continue
-            if done.reply is None or not trial.take(done.job_id, done.reply):
-                continue
-            row, changed = trial.finish_iteration()
-            rundir.append_metrics(trial.spec.id, row)
-            if conductor is not None:
-                conductor.iterated(trial, row)
-            for job in observer.iteration(trial, row) if observer else ():
-                executor.submit(job, (trial.iteration, trial.index, -1))
-                side.add(job.job_id)
-            policies = trial.algorithm.policies()
-            for name in changed:
-                rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policies[name]), policies[name].torch_state)
-            unsaved[trial.spec.id] = trial.state()
-            if trial.iteration % checkpoint.every == 0:
-                _save(trial, unsaved.pop(trial.spec.id), rundir, checkpoint)
-                last_summary = 0.0  # the summary says which iteration resumes
-        if settle():
-            last_summary = 0.0
-        on_tick()
-        if time.monotonic() - last_summary > SUMMARY_EVERY_S:
-            summary()
-            last_summary = time.monotonic()
-    deadline = time.monotonic() + SIDE_JOBS_WAIT_S
-    while side and reason is None and time.monotonic() < deadline:
-        for done in executor.wait(0.25):
-            if done.job_id in side and observer is not None:
-                side.discard(done.job_id)
-                observer.side_done(done)
-        reason = stop()
-    executor.cancel(list(side))
-    if reason is not None:
-        for trial in trials:
-            executor.cancel(trial.job_ids())
-            _save(trial, unsaved.pop(trial.spec.id, None), rundir, checkpoint)
-            if trial.active:
-                trial.status = "interrupted"
-    summary()
-    return reason
-
-
-def restore_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> list[dict[str, Any]]:
-    """Put a trial back where its newest intact checkpoint left it (or at the start when it has
-    none), in memory only; returns its metrics rows up to there. Writes nothing, so a resume
-    refused afterwards leaves the run directory as it was."""
-    found = latest_checkpoint(rundir.checkpoint_dir(trial.spec.id), warn)
-    if found is None:
-        return []
-    meta, state = found
-    path = rundir.checkpoint_dir(trial.spec.id) / f"{meta['iteration']:08d}.ckpt"
-    for key, value in trial.checkpoint_meta().items():
-        if meta.get(key) == value:
-            continue
-        if key == "inputs":
-            raise UserError(
-                f"{path}: the clip, character or a_hat files of trial {trial.spec.id} changed since this "
-                "checkpoint was written; restore them to resume"
-            )
-        raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")
-    try:
-        trial.restore(state)
-    except (KeyError, IndexError, TypeError, AttributeError, ValueError, RuntimeError) as exc:  # intact, not its state
-        raise UserError(f"{path}: does not fit trial {trial.spec.id}: {type(exc).__name__}: {exc}") from None
-    trial.checkpoint = trial.iteration
-    return rundir.checkpointed_metrics(trial.spec.id, trial.iteration)
-
-
-def settle_trial(trial: Trial, rundir: RunDir) -> None:
-    """Make a restored trial's files match its state: metrics cut back to its iteration, policy
-    files as of then."""
-    rundir.cut_metrics(trial.spec.id, trial.iteration)
-    for name, policy in trial.algorithm.policies().items():
-        rundir.save_policy(trial.spec.id, name, trial.policy_arrays(policy), policy.torch_state)
-
-
-def _save(trial: Trial, state: dict[str, Any] | None, rundir: RunDir, checkpoint: CheckpointSpec) -> bool:
-    """Checkpoint `state` (the trial's, as of its last completed iteration), if there is one."""
-    if state is None:
-        return False
-    rundir.sync_metrics(trial.spec.id)  # the rows a checkpoint covers are on disk before it is
-    data = checkpoints.encode(trial.checkpoint_meta() | {"iteration": state["iteration"]}, state)
-    rundir.write_checkpoint(trial.spec.id, state["iteration"], data, checkpoint.keep)
-    if state["lineage"]:
-        rundir.write_lineage(trial.spec.id, state["lineage"])
-    trial.checkpoint = state["iteration"]
-    return True
-
-
-def _submit(trial: Trial, executor: Executor) -> None:
-    for position, job in enumerate(trial.next_jobs(executor.workers)):
-        executor.submit(job, (trial.iteration, trial.index, position))

@@ -8,10 +8,11 @@ import zenoh
 
 from orchestrator import sweep
 from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.loop import RunLoop
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep import CheckpointSpec
-from orchestrator.trials import Trial, run_trials
+from orchestrator.trials import Trial
 from tests.conftest import pose_as_worker, read_metrics, read_summary, run_cli
 from tests.test_collect import collect_job
 from workers.contract import keys, wire
@@ -77,7 +78,7 @@ def test_a_forged_trajectory_reply_is_rejected_and_nothing_is_learned(tmp_path):
     trial = Trial(sweep.load(path).trials[0], 0)
     rundir = RunDir.create(tmp_path / "run", {})
     try:
-        run_trials([trial], Scheduler(coordinator, max_attempts=2), rundir, CheckpointSpec())
+        RunLoop([trial]).run(Scheduler(coordinator, max_attempts=2), rundir, CheckpointSpec())
     finally:
         rundir.close()
         token.undeclare()

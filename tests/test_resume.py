@@ -20,9 +20,10 @@ import zenoh
 
 from orchestrator import local_workers, sweep
 from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.loop import RunLoop
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
-from orchestrator.trials import Trial, run_trials
+from orchestrator.trials import Trial
 from tests.conftest import (
     FAST_SWEEP,
     ROOT,
@@ -327,7 +328,7 @@ def test_a_job_that_crashes_every_worker_it_reaches_fails_its_trial(sweep_file, 
     trial = Trial(sweep.load(sweep_file(seeds=[0])).trials[0], 0)
     rundir = RunDir.create(tmp_path / "run", {})
     try:
-        run_trials([trial], Scheduler(coordinator, max_attempts=2), rundir, sweep.CheckpointSpec())
+        RunLoop([trial]).run(Scheduler(coordinator, max_attempts=2), rundir, sweep.CheckpointSpec())
     finally:
         supervisor.kill()  # first: its crasher then exits, and no new one tries to connect
         supervisor.wait()
@@ -357,7 +358,7 @@ def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_s
     trials = [Trial(spec, i) for i, spec in enumerate(sweep.load(path).trials)]
     rundir = RunDir.create(tmp_path / "run", {})
     try:
-        run_trials(trials, scheduler, rundir, sweep.CheckpointSpec())
+        RunLoop(trials).run(scheduler, rundir, sweep.CheckpointSpec())
     finally:
         rundir.close()
         local_workers.stop(procs)

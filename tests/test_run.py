@@ -15,10 +15,11 @@ import zenoh
 from algorithms.cma_es import CmaEs
 from orchestrator import local_workers, sweep
 from orchestrator.cli import _free_loopback_endpoint
+from orchestrator.loop import RunLoop
 from orchestrator.rundir import RunDir
 from orchestrator.scheduler import Scheduler
 from orchestrator.sweep import CheckpointSpec
-from orchestrator.trials import Trial, run_trials
+from orchestrator.trials import Trial
 from tests.conftest import popen_cli, read_metrics, read_summary, run_cli
 from workers.contract import keys
 
@@ -138,7 +139,7 @@ def test_a_job_failing_inside_a_worker_fails_its_trial_only(sweep_file, tmp_path
     procs = local_workers.spawn(1, [endpoint], namespace=keys.DEFAULT_NAMESPACE, wait_s=30)
     rundir = RunDir.create(tmp_path / "run", {})
     try:
-        run_trials(trials, Scheduler(zsession), rundir, CheckpointSpec())
+        RunLoop(trials).run(Scheduler(zsession), rundir, CheckpointSpec())
     finally:
         local_workers.stop(procs)
         zsession.close()

@@ -396,12 +396,12 @@ def test_a_trial_that_copies_another_goes_on_with_its_own_perturbed_params(tmp_p
     first, second = sweep.load(_write(tmp_path, {**PBT, "seeds": [0, 1]})).trials
     donor, trial = Trial(first, 0), Trial(second, 1)
     params = trial.params.model_copy(update={"lr": 1e-3, "entropy_coef": 0.05})
-    trial.adopt(donor.algorithm.state_dict(), params, generation=1)
+    trial.adopt(donor.algorithm.state_dict(), params, generation=1, entry={"generation": 1, "copied": donor.spec.id})
     assert trial.algorithm.optimizer.param_groups[0]["lr"] == 1e-3
     assert float(trial.algorithm.loss.entropy_coeff) == pytest.approx(0.05)
     weights = [p.detach().clone() for p in donor.algorithm.loss.parameters()]
     assert all(torch.equal(a, b) for a, b in zip(weights, trial.algorithm.loss.parameters()))
     restored = Trial(second, 1)
     restored.restore(trial.state())
-    assert restored.params == params and restored.generation == 1
+    assert restored.params == params and restored.generation == 1 and restored.lineage == trial.lineage
     assert restored.algorithm.optimizer.param_groups[0]["lr"] == 1e-3
