@@ -16,6 +16,7 @@ def run(args: argparse.Namespace) -> int:
     stop = Stop.install()
     from orchestrator import sweep
     from orchestrator.adaptive import Adaptive
+    from orchestrator.loop import RunLoop
     from orchestrator.rundir import RunDir, default_path
     from orchestrator.trials import Trial
 
@@ -23,7 +24,8 @@ def run(args: argparse.Namespace) -> int:
     serving = coordinator(args)
     live(args).check()
     adaptive = Adaptive(plan, lambda spec, index: (Trial(spec, index), []))
-    trials = adaptive.start()
+    loop = RunLoop(adaptive)
+    trials = loop.trials
     serving.open()
     try:
         rundir = RunDir.create(args.run_dir or default_path(plan.name), plan.resolved)
@@ -33,12 +35,13 @@ def run(args: argparse.Namespace) -> int:
     what = f"{len(trials)} trials of {args.sweep}"
     if plan.search is not None:
         what = f"a search of {plan.search.trials} configurations x {len(plan.seeds)} seeds of {args.sweep}"
-    return drive(what, adaptive, plan, rundir, serving, args, stop)
+    return drive(what, adaptive, loop, plan, rundir, serving, args, stop)
 
 
 def resume(args: argparse.Namespace) -> int:
     stop = Stop.install()
     from orchestrator.adaptive import Adaptive, check_recorded
+    from orchestrator.loop import RunLoop
     from orchestrator.resume import Restorer, load, parse_seeds
     from orchestrator.rundir import RunDir, read_search
 
@@ -50,7 +53,8 @@ def resume(args: argparse.Namespace) -> int:
         ran, plan = load(rundir, args.override, add_seeds, args.go_on)
         restorer = Restorer(ran, rundir, warn)
         adaptive = Adaptive(plan, restorer)
-        trials = adaptive.start()
+        loop = RunLoop(adaptive)  # the trials as their checkpoints and the decisions made again leave them
+        trials = loop.trials
         check_recorded(adaptive, read_search(rundir.path))
         restorer.settle()
         rundir.write_sweep(plan.resolved)
@@ -60,7 +64,7 @@ def resume(args: argparse.Namespace) -> int:
         raise
     todo = sum(trial.active for trial in trials)
     what = f"resuming {todo} of {len(trials)} trials of {args.run_dir}"
-    return drive(what, adaptive, plan, rundir, serving, args, stop)
+    return drive(what, adaptive, loop, plan, rundir, serving, args, stop)
 
 
 def live(args: argparse.Namespace):
@@ -69,22 +73,24 @@ def live(args: argparse.Namespace):
     return Live(viewer=args.viewer, serve_web=args.serve_web, connect=args.connect_viewer)
 
 
-def drive(what, adaptive, plan, rundir, serving: ZenohCoordinator | InProcessCoordinator, args, stop: Stop) -> int:
+def drive(
+    what, adaptive, loop, plan, rundir, serving: ZenohCoordinator | InProcessCoordinator, args, stop: Stop
+) -> int:
     """Serve the trials until they end or a stop."""
     from orchestrator.dashboard import Dashboard
     from orchestrator.progress import Progress, search_lines, summary_table
-    from orchestrator.trials import run_trials
+    from orchestrator.trial_status import TrialStatus
 
     console.print(
         f"choreograph: {what}; coordinator on [bold]{serving.where}[/bold]; results in {rundir.path}",
         highlight=False,
         soft_wrap=True,
     )
-    trials = adaptive.trials
+    trials = loop.trials
     expected = adaptive.configurations * len(plan.seeds)
     dashboard = Dashboard(rundir.path / "dashboard", trials, plan.dashboard.motion_every, live(args), expected)
     for trial in trials:
-        dashboard.replay(trial, adaptive.restored[trial.spec.id])
+        dashboard.replay(trial, loop.restored[trial.spec.id])
     executor = serving.start(rundir, plan.tasks, plan.verify.fraction)
 
     def stopping() -> str | None:
@@ -94,15 +100,8 @@ def drive(what, adaptive, plan, rundir, serving: ZenohCoordinator | InProcessCoo
 
     try:
         with Progress(trials, executor, serving.where, console) as progress:
-            reason = run_trials(
-                trials,
-                executor,
-                rundir,
-                plan.checkpoint,
-                on_tick=progress.tick,
-                stop=stopping,
-                observer=dashboard,
-                conductor=adaptive,
+            reason = loop.run(
+                executor, rundir, plan.checkpoint, on_tick=progress.tick, stop=stopping, observer=dashboard
             )
     finally:
         dashboard.close()
@@ -125,7 +124,7 @@ def drive(what, adaptive, plan, rundir, serving: ZenohCoordinator | InProcessCoo
             soft_wrap=True,
         )
         return 128 + stop.signal if stop.signal is not None else 1
-    return 1 if any(row["status"] == "failed" for row in rows) else 0
+    return 1 if any(row["status"] == TrialStatus.FAILED for row in rows) else 0
 
 
 class Stop:
@@ -158,13 +157,14 @@ def status(args: argparse.Namespace) -> int:
         read_summary,
         worker_events,
     )
+    from orchestrator.trial_status import TrialStatus
 
     rows = read_summary(args.run_dir)
     holder = lock_holder(args.run_dir)
     for row in rows:
-        if holder is None and row["status"] in ("pending", "running", "waiting"):
-            row["status"] = "interrupted"  # its coordinator died without saying so
-        if row["status"] in ("interrupted", "failed"):
+        if holder is None and TrialStatus(row["status"]).active:
+            row["status"] = TrialStatus.INTERRUPTED  # its coordinator died without saying so
+        if row["status"] in (TrialStatus.INTERRUPTED, TrialStatus.FAILED):
             found = latest_checkpoint(args.run_dir / "trials" / row["id"] / "checkpoints", lambda text: None)
             start = f"iteration {found[0]['iteration']}" if found else "the start"
             row["status"] += f" (resumable from {start})"

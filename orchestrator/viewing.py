@@ -37,7 +37,7 @@ def replay(args: argparse.Namespace) -> int:
 
     config, job = replay.motion_job(args.run_dir, args.trial, args.iteration, args.seed)
     rec = _motion_recording(args, f"replay-{args.trial}-{args.iteration}-{args.seed}")
-    motion = replay.record(config, job, rec)
+    motion = replay.record(args.trial, config, job, rec)
     rec.flush(timeout_sec=10.0)
     console.print(
         f"replay of {args.trial} ({'iteration ' + str(args.iteration) if args.iteration is not None else 'best'}"
