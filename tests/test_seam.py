@@ -74,7 +74,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from algorithms.common.interface import AlgorithmSpec, Metrics, Policy
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told
 from workers.contract.wire import Request, Result
 
 
@@ -86,8 +86,8 @@ class Made:
     def ask(self) -> ASKED:
         return []
 
-    def tell(self, results: Sequence[Result]) -> Metrics:
-        return Metrics(episodes=0, env_steps=0, best_return=None, mean_return=None)
+    def tell(self, results: Sequence[Result]) -> Told:
+        return Told(Metrics(episodes=0, env_steps=0, best_return=None, mean_return=None), ())
 
     def stop(self) -> str | None:
         return None
