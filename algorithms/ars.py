@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
 from algorithms.common.normalizer import ObsNormalizer
+from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import Antithetic, Perturb
 from workers.contract.wire import Result
 
@@ -123,6 +124,7 @@ class Ars:
                     self.normalizer.merge(side.obs_count, side.obs_mean, side.obs_m2)
         self.latest, self.asked = self._latest(), []
         episodes = [side for r in results for side in (r.plus, r.minus)]
+        tracking = np.concatenate([e.tracking for e in episodes])
         metrics = ArsMetrics(
             episodes=int(sum(len(e.returns) for e in episodes)),
             env_steps=int(sum(e.lengths.sum() for e in episodes)),
@@ -131,6 +133,7 @@ class Ars:
             std_return=float(returns.std()),
             sigma_r=sigma_r,
             step_norm=float(np.linalg.norm(step)),
+            tracking=tracking_means(tracking, tracked=len(tracking) > 0),
         )
         return Told(metrics, ("latest", "best") if improved else ("latest",))
 

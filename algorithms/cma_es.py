@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, expect, internal, reported
 from algorithms.common.normalizer import ObsNormalizer
+from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import Evaluate, Evaluated
 from workers.contract.wire import Result
 
@@ -122,6 +123,7 @@ class CmaEs:
             for r in results:
                 self.normalizer.merge(r.obs_count, r.obs_mean, r.obs_m2)
         self.asked = []
+        tracking = np.concatenate([r.tracking for r in results])  # every candidate's episodes
         metrics = CmaEsMetrics(
             episodes=int(sum(len(r.returns) for r in results)),
             env_steps=int(sum(r.lengths.sum() for r in results)),
@@ -129,6 +131,7 @@ class CmaEs:
             mean_return=float(returns.mean()),
             std_return=float(returns.std()),
             sigma=float(self.es.sigma),
+            tracking=tracking_means(tracking, tracked=len(tracking) > 0),
         )
         return Told(metrics, ("best",) if improved else ())
 

@@ -47,6 +47,7 @@ from algorithms.common.interface import (
     timing,
 )
 from algorithms.common.normalizer import ObsNormalizer
+from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import Collect, Collected, Evaluate, Evaluated, SlotState
 from workers.contract.policies import layout, pack
 from workers.contract.wire import Request, Result
@@ -246,6 +247,8 @@ class Ppo:
         self.iteration += 1
         episode_returns = np.concatenate([r.episode_returns for r in results])
         lengths = np.concatenate([r.episode_lengths for r in results])
+        # The batch's completed episodes only: the evaluation's are another policy's (its mean).
+        tracking = np.concatenate([r.tracking for r in results])
         mean_return = float(episode_returns.mean()) if len(episode_returns) else None
         best = self.best_policy
         improved = mean_return is not None and (
@@ -269,6 +272,7 @@ class Ppo:
             explained_variance=explained,
             update_fps=obs.shape[0] * obs.shape[1] / update_s,
             eval_return=float(evaluated[0].returns.mean()) if evaluated else None,
+            tracking=tracking_means(tracking, tracked=len(results[0].end.tracking) > 0),
         )
         return Told(metrics, ("latest", "best") if improved else ("latest",))
 

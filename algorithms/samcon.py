@@ -9,7 +9,8 @@ its kept state, which travels in the job, and returns the offsets it applied, it
 state it ended in. The `keep` paths of lowest total cost carry on, those that fell only when no
 other is left. The trial stops when the sequence is complete; its output, the best path's offsets
 from the clip's start, is the trial's best policy (an `open_loop` policy: best_policy.npz's
-`offsets`, with the tracking `errors` per step).
+`offsets`, with the `tracking` row of each step). Its tracking metrics are the means over the best
+path's steps of the latest window (`success`: the share of them that did not fail).
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
-from workers.contract.kinds import Simulate, Simulated
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, reported
+from algorithms.common.tracking import tracking_means
+from workers.contract.kinds import WIDTH, Simulate, Simulated
 from workers.contract.policies import OpenLoopPolicy
 from workers.contract.wire import Result
 
@@ -44,9 +46,6 @@ class SamconParams(BaseModel):
 
 @dataclass(frozen=True)
 class SamconMetrics(Metrics):
-    joint_error: float = internal("mean joint-angle error (rad) of the best path over this window")
-    root_error: float = internal("mean root position error (m) of the best path over this window")
-    end_effector_error: float = internal("mean end-effector position error (m) of the best path over this window")
     best_cost: float = reported("total tracking cost of the best path so far")
     fell: float = reported("share of this window's samples that fell")
     steps_done: int = reported("control steps of the sequence reconstructed so far")
@@ -56,7 +55,7 @@ class SamconMetrics(Metrics):
 class _Path:
     start: np.ndarray  # where it stands: MuJoCo's integration state (empty: the clip's start)
     actions: np.ndarray  # (steps so far, act_dim)
-    errors: np.ndarray  # (steps so far, 3)
+    tracking: np.ndarray  # (steps so far, WIDTH)
     cost: float
     reward: float
     ended: bool
@@ -69,7 +68,7 @@ class Samcon:
         self.params, self.shape = params, shape
         self.steps = shape.policy.steps
         self.rng = np.random.default_rng(shape.seed)
-        self.paths = [_Path(np.zeros(0), np.zeros((0, shape.act_dim)), np.zeros((0, 3)), 0.0, 0.0, False)]
+        self.paths = [_Path(np.zeros(0), np.zeros((0, shape.act_dim)), np.zeros((0, WIDTH)), 0.0, 0.0, False)]
         self.asked: list[tuple[int, Simulate]] = []
         self.best_policy: Policy | None = None
         self.clip_ended = False  # a clip that does not loop ended before the sequence
@@ -102,7 +101,7 @@ class Samcon:
                 _Path(
                     r.end,
                     np.vstack([path.actions, r.actions]),
-                    np.vstack([path.errors, r.errors]),
+                    np.vstack([path.tracking, r.tracking]),
                     path.cost + r.cost,
                     path.reward + r.reward,
                     path.ended or r.ended,
@@ -115,18 +114,15 @@ class Samcon:
         self.asked = []
         best = self.paths[0]
         self.best_policy = self._policy(best)
-        recent = best.errors[-len(results[order[0]].actions) :].mean(axis=0)
         metrics = SamconMetrics(
             episodes=0,
             env_steps=int(sum(len(r.actions) for r in results)),
             best_return=best.reward,
             mean_return=float(np.mean([r.reward for r in results])),
-            joint_error=float(recent[0]),
-            root_error=float(recent[1]),
-            end_effector_error=float(recent[2]),
             best_cost=best.cost,
             fell=float(np.mean([r.ended for r in results])),
             steps_done=len(best.actions),
+            tracking=tracking_means(best.tracking[-len(results[order[0]].actions) :], tracked=True),
         )
         return Told(metrics, ("best",))  # the best path grew by a window
 
@@ -135,7 +131,7 @@ class Samcon:
         offsets = np.zeros((self.steps, self.shape.act_dim))
         offsets[: len(path.actions)] = path.actions
         obs_dim = self.shape.obs_dim
-        extras: dict[str, np.ndarray | np.generic] = {"errors": path.errors.copy(), "fell": np.bool_(path.ended)}
+        extras: dict[str, np.ndarray | np.generic] = {"tracking": path.tracking.copy(), "fell": np.bool_(path.ended)}
         return Policy(offsets.ravel(), np.zeros(obs_dim), np.ones(obs_dim), path.reward, extras)
 
     def stop(self) -> str | None:

@@ -3,8 +3,8 @@
     python docs/render_dashboard.py RUN_DIR [--out docs] [--name dashboard] [--at 2.0]
 
 Writes `<name>-curves.png` (the curves recording at the end of the run) and `<name>-motion.png`
-(the motion recording `--at` seconds into the last recorded motion). Needs a Vulkan driver; on a
-machine without a GPU, Debian's `mesa-vulkan-drivers` (lavapipe) does.
+(the motion recording at clip time `--at` seconds, where each trial shows its latest recording).
+Needs a Vulkan driver; on a machine without a GPU, Debian's `mesa-vulkan-drivers` (lavapipe) does.
 """
 
 from __future__ import annotations
@@ -15,9 +15,8 @@ from pathlib import Path
 
 from rerun.experimental import ViewerClient
 
-from orchestrator import imitation
-from orchestrator.dashboard import motion_segment_s, rerun_binary
-from orchestrator.replay import trial_config
+from orchestrator import scene
+from orchestrator.dashboard import rerun_binary
 
 
 def main() -> None:
@@ -25,12 +24,9 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--name", default="dashboard")
-    parser.add_argument("--at", type=float, default=2.0, help="seconds into the last recorded motion")
+    parser.add_argument("--at", type=float, default=2.0, help="the clip time (s) to show the motion at")
     args = parser.parse_args()
     folder = args.run_dir / "dashboard"
-    folders = [path.parent for path in (args.run_dir / "trials").glob("*/config.yaml")]
-    tasks = [imitation.resolve(trial_config(folder).task) for folder in folders]
-    kept = [int(p.stem) for p in (folder / "policies").glob("*/*.npz")]
     curves, motion = args.out / f"{args.name}-curves.png", args.out / f"{args.name}-motion.png"
     viewer = ViewerClient.spawn(headless=True, port=9877, hide_welcome_screen=True, executable_path=rerun_binary())
     try:
@@ -38,8 +34,7 @@ def main() -> None:
         time.sleep(2)
         viewer.save_screenshot(str(curves))
         viewer.open([str(p) for p in sorted(folder.glob("motion-*.rrd"))])
-        if kept:
-            viewer.set_time("motion", duration=max(kept) * motion_segment_s(tasks) + args.at, play_state="paused")
+        viewer.set_time(scene.TIMELINE, duration=args.at, play_state="paused")
         time.sleep(2)
         viewer.save_screenshot(str(motion))
     finally:

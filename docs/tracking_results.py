@@ -17,7 +17,7 @@ from orchestrator.replay import trial_config
 from orchestrator.sweep import TrialConfig
 from workers.contract import wire
 from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated
-from workers.contract.motion import ImitateSpec
+from workers.contract.motion import TRACKING_COLUMNS, ImitateSpec
 from workers.contract.policies import layout
 from workers.simulation.handlers import JobRunner
 from workers.simulation.motion.clip import parse
@@ -79,28 +79,30 @@ def _samcon(runs: list[dict]) -> list[str]:
         "## samcon: open-loop control reconstructed from the clip's start",
         "",
         "Tracking errors are means over the sequence's control steps (30 per second), after each step:",
-        "the mean joint-angle error, the root's position error and the mean end-effector (hands, feet)",
-        "position error. Zero offsets is PD control towards the reference alone, from the same start",
-        "(its errors until it fell). The tracking cost is the sum over steps of 1 - DeepMimic's reward,",
-        "and a full step's cost for each step a fall took from a window. Wall time on this machine's 2",
-        "cores, coordinator and 2 local workers.",
+        "the root's position error, the mean body position error relative to the root and the mean",
+        "body rotation error (`root_error`, `body_error`, `body_rotation_error`). Zero offsets is PD",
+        "control towards the reference alone, from the same start (its errors until it fell). The",
+        "tracking cost is the sum over steps of 1 - DeepMimic's reward, and a full step's cost for each",
+        "step a fall took from a window. Wall time on this machine's 2 cores, coordinator and 2 local",
+        "workers.",
         "",
-        "| clip | sweep file | steps (s) | samples x windows | joint angle (rad) | root (m) | end effector (m) "
-        "| cost | zero offsets: joint, root, end effector, cost | wall time |",
+        "| clip | sweep file | steps (s) | samples x windows | root (m) | body (m) | body rotation (rad) "
+        "| cost | zero offsets: root, body, body rotation, cost | wall time |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
         with np.load(folder / "best_policy.npz") as saved:
-            offsets, errors = saved["offsets"], saved["errors"]
+            offsets, tracking = saved["offsets"], saved["tracking"]
         steps, dt = len(offsets), task_info(task).frame_dt
         zero = Simulate(start=np.zeros(0), offsets=np.zeros_like(offsets), sigma=0.0, noise_seed=0)
         [base] = _run(wire.Job(job_id="docs/zero", task=task, policy=config.policy, requests=(zero,)))
         assert isinstance(base, Simulated)
         rows = run["trials"][0]
         params = run["sweep"]["params"]
-        mean, zero_mean = errors.mean(axis=0), base.errors.mean(axis=0)
-        fell = f" (fell at step {len(base.errors)})" if base.ended else ""
+        shown = [TRACKING_COLUMNS.index(name) for name in ("root_error", "body_error", "body_rotation_error")]
+        mean, zero_mean = tracking[:, shown].mean(axis=0), base.tracking[:, shown].mean(axis=0)
+        fell = f" (fell at step {len(base.tracking)})" if base.ended else ""
         lines.append(
             f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {steps} ({steps * dt:.2f}) "
             f"| {params['samples']} x {len(rows)} | {mean[0]:.3f} | {mean[1]:.3f} | {mean[2]:.3f} "

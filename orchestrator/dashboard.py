@@ -8,22 +8,22 @@ curves or motion if they shared a recording (rerun#6828):
     trials/returns/<id>      best and mean return per iteration, and any return the algorithm adds
     trials/lineage/<id>      population-based training: whom the trial copied, when, which params
     trials/internals/<id>    the internals the algorithm's metrics declare (CMA-ES: sigma; PPO: losses, KL, ...)
-    trials/tracking/<id>     on tracking tasks: the mean joint-angle, root and end-effector errors of each
-                             motion recording (below), at the iteration it was recorded
+    trials/tracking/<id>     on tracking tasks, from the rows: the tracking errors and success
+    trials/reward_terms/<id> on tracking tasks, from the rows: the reward's five terms
     configs/best/c<i>        per configuration: mean, min and max over its seeds of best_return
     configs/mean/c<i>        the same of mean_return
 One entity per trial carries several series, because the viewer slows down with hundreds of
 scalar entities.
 
-`motion`, on the timeline `motion` (seconds): every `dashboard.motion_every` iterations, and when
-a trial finishes, a worker rolls out the trial's best policy (seeded by trial seed and iteration,
-acting on the policy's mean) and records every body's pose per frame. The motion of iteration I
-plays from I x segment seconds on (segment: the longest episode, rounded up, plus a second), for
-every trial at once, so trials compare side by side;
-motion/log says which iteration and return each stretch shows. The model's geoms are logged once
-per trial under motion/<id>/<body>/; on a tracking task the clip's reference pose, a translucent
-ghost, moves beside the character under motion/<id>/ghost/, and the tracking errors per frame are
-under motion/<id>/errors/i<iteration>.
+`motion`, on the timeline `clip_time` (seconds: on a tracking task the clip's time, elsewhere the
+episode's own from 0; orchestrator/scene.py): every `dashboard.motion_every` iterations, and when a
+trial finishes, a worker rolls out the trial's best policy (seeded by trial seed and iteration,
+acting on the policy's mean) and records every body's pose per frame, also at its iteration on the
+`iteration` timeline. Recordings of one trial overlay where their clip times do (the latest shows),
+and trials stand side by side; motion/log says which iteration, return and clip time each
+recording starts with. The model's geoms are logged once per trial under motion/<id>/<body>/; on a
+tracking task the clip's reference pose, a translucent ghost, moves beside the character under
+motion/<id>/ghost/, and the tracking errors per frame are under motion/<id>/errors/i<iteration>.
 
 A resumed run continues both recordings: the same recording ids (dashboard/recordings.json), in
 new part files (curves-<part>.rrd, motion-<part>.rrd) that a viewer merges into one history. A
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import os
 import shutil
 import socket
@@ -50,6 +49,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 import algorithms
 from algorithms.common.interface import Policy
@@ -60,8 +60,9 @@ from orchestrator.rundir import write_atomic
 from orchestrator.trials import Trial
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
-from workers.contract.motion import ImitateSpec
-from workers.simulation.tasks import Task, task_info
+from workers.contract.motion import REWARD_TERMS, TRACKING_ERRORS, ImitateSpec
+from workers.simulation.motion.imitate import Imitation
+from workers.simulation.tasks import Task
 
 # One application per recording: a viewer keeps one blueprint per application, and the curves'
 # layout would hide the motion.
@@ -75,6 +76,11 @@ SERVER_MEMORY = "1GiB"
 _BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=1 << 20, flush_num_rows=10_000)
 TRIAL_SPACING_M = 3.0  # trials' characters side by side along y
 _PALETTE = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75]]
+# What the curves plot of a tracking task's rows: entity under trials/ -> (the rows' keys, series names).
+TRACKING_VIEWS = {
+    "tracking": ((*TRACKING_ERRORS, "success"), (*scene.ERROR_NAMES, "success")),
+    "reward_terms": (REWARD_TERMS, REWARD_TERMS),
+}
 
 
 @dataclass(frozen=True)
@@ -130,13 +136,6 @@ def recording_ids(folder: Path) -> dict[str, str]:
     return ids
 
 
-def motion_segment_s(tasks) -> float:
-    """Seconds of the motion timeline per iteration: the longest episode of these tasks, plus a
-    second, rounded up."""
-    longest = max(task_info(task).frame_dt * task_info(task).max_episode_steps for task in tasks)
-    return float(math.ceil(longest + 1.0))
-
-
 def rerun_binary() -> str | None:
     """The `rerun` viewer and CLI: rerun-sdk installs it beside python."""
     beside = Path(sys.executable).with_name("rerun")
@@ -157,11 +156,10 @@ class Dashboard:
         # Per configuration: iteration -> {trial id: (best, mean)}, until every seed has it.
         self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {}
         self._models = {task: Task(task).env for task in {t.spec.task for t in trials}}
-        self.segment_s = motion_segment_s(self._models)
-        self._motions: dict[str, tuple[Trial, int, int]] = {}  # motion job id -> (trial, iteration, env steps)
+        self._motions: dict[str, tuple[Trial, int]] = {}  # motion job id -> (trial, iteration)
         self.curves.send_blueprint(_curves_blueprint(any(_tracking(t) for t in trials)))
         first = trials[0]
-        track = scene.body_paths(self._models[first.spec.task].model, f"motion/{first.spec.id}")[1]
+        track = root_path(self._models[first.spec.task], f"motion/{first.spec.id}")
         shown = max(len(trials), expected or 0)
         self.motion.send_blueprint(motion_blueprint(track, shown, any(_tracking(t) for t in trials)))
         for trial in trials:
@@ -191,8 +189,9 @@ class Dashboard:
         names = [f"{trial_id} {key}" for key in internals]
         self.curves.log(f"trials/internals/{trial_id}", rr.SeriesLines(names=names), static=True)
         if _tracking(trial):
-            names = [f"{trial_id} {what}" for what in scene.ERROR_NAMES]
-            self.curves.log(f"trials/tracking/{trial_id}", rr.SeriesLines(names=names), static=True)
+            for view, (_, series) in TRACKING_VIEWS.items():
+                names = [f"{trial_id} {what}" for what in series]
+                self.curves.log(f"trials/{view}/{trial_id}", rr.SeriesLines(names=names), static=True)
         config = _config_of(trial)
         if self._configs[config][0] is trial:
             label = trial.spec.label or config
@@ -243,14 +242,17 @@ class Dashboard:
         self.curves.set_time("iteration", sequence=row["iteration"])
         self.curves.set_time("env_steps", sequence=row["env_steps"])
         # .get: rows written before a metric was added to its algorithm (resumed runs) lack it.
-        for view, keys in zip(("returns", "internals"), _plotted(trial)):
+        plotted = dict(zip(("returns", "internals"), _plotted(trial)))
+        if _tracking(trial):
+            plotted |= {view: keys for view, (keys, _) in TRACKING_VIEWS.items()}
+        for view, keys in plotted.items():
             if keys:
                 self.curves.log(f"trials/{view}/{trial.spec.id}", rr.Scalars([_num(row.get(key)) for key in keys]))
         pending = self._pending[_config_of(trial)]
         pending.setdefault(row["iteration"], {})[trial.spec.id] = (_num(row["best_return"]), _num(row["mean_return"]))
 
     def side_done(self, completion: Completion) -> None:
-        trial, iteration, env_steps = self._motions.pop(completion.job_id)
+        trial, iteration = self._motions.pop(completion.job_id)
         if completion.reply is None:
             print(
                 f"choreograph: motion of {trial.spec.id} at iteration {iteration}: {completion.error}", file=sys.stderr
@@ -258,19 +260,14 @@ class Dashboard:
             return
         [motion] = completion.reply.results
         assert isinstance(motion, Recorded)
-        start = iteration * self.segment_s
-        self.motion.set_time("motion", duration=start)
-        self.motion.log(
-            "motion/log", rr.TextLog(f"{trial.spec.id} iteration {iteration}: return {motion.episode_return:.1f}")
-        )
+        start = scene.frame_times(motion)[0]
+        self.motion.set_time(scene.TIMELINE, duration=start)
+        self.motion.set_time("iteration", sequence=iteration)
+        text = f"{trial.spec.id} iteration {iteration}: return {motion.episode_return:.1f} from {start:.2f} s"
+        self.motion.log("motion/log", rr.TextLog(text))
         model = self._models[trial.spec.task].model
         root = f"motion/{trial.spec.id}"
-        scene.log_recorded(self.motion, root, model, start, motion, f"{root}/errors/i{iteration}")
-        if len(motion.errors):
-            self.curves.reset_time()
-            self.curves.set_time("iteration", sequence=iteration)
-            self.curves.set_time("env_steps", sequence=env_steps)
-            self.curves.log(f"trials/tracking/{trial.spec.id}", rr.Scalars(motion.errors.mean(axis=0)))
+        scene.log_recorded(self.motion, root, model, motion, f"{root}/errors/i{iteration}", iteration)
 
     def _motion_job(self, trial: Trial, iteration: int, policy: Policy) -> wire.Job:
         # Kept so that `choreograph replay --iteration` can roll out what this motion shows.
@@ -280,7 +277,7 @@ class Dashboard:
         folder.mkdir(parents=True, exist_ok=True)
         write_atomic(folder / f"{iteration:08d}.npz", kept.getvalue())
         job_id = f"{trial.spec.id}/motion/i{iteration}"
-        self._motions[job_id] = (trial, iteration, trial.env_steps)
+        self._motions[job_id] = (trial, iteration)
         seed = int(np.random.SeedSequence([trial.spec.seed, iteration]).generate_state(1)[0] % 2**31)
         record = Record(
             params=policy.params, obs_mean=policy.obs_mean, obs_std=policy.obs_std, obs_clip=policy.obs_clip, seed=seed
@@ -369,8 +366,10 @@ def _curves_blueprint(tracking: bool) -> rrb.Blueprint:
         rrb.TimeSeriesView(name="algorithm internals per trial", origin="trials/internals"),
     ]
     if tracking:
-        name = "tracking errors of each motion recording, mean over its frames"
-        views.append(rrb.TimeSeriesView(name=name, origin="trials/tracking"))
+        views += [
+            rrb.TimeSeriesView(name="tracking errors and success per trial", origin="trials/tracking"),
+            rrb.TimeSeriesView(name="reward terms per trial", origin="trials/reward_terms"),
+        ]
     return rrb.Blueprint(
         rrb.Grid(*views, grid_columns=2),
         rrb.TimePanel(timeline="iteration"),
@@ -378,8 +377,15 @@ def _curves_blueprint(tracking: bool) -> rrb.Blueprint:
     )
 
 
+def root_path(env: MujocoEnv | Imitation, root: str) -> str:
+    """The entity of a task's root body under `root`: a tracking task's character's, a gymnasium
+    model's first body."""
+    return scene.body_paths(env.model, root)[env.character.root_body if isinstance(env, Imitation) else 1]
+
+
 def motion_blueprint(track: str, trials: int = 1, tracking: bool = False) -> rrb.Blueprint:
-    """The 3D view follows `track` (the first trial's root body), far enough back to show `trials`
+    """The 3D view follows `track` (the first trial's root body: Rerun's tracked entity moves the
+    eye with it, so a character that walks off stays in view), far enough back to show `trials`
     characters side by side; beside it, on tracking tasks, the tracking errors per frame."""
     back = 2.0 + TRIAL_SPACING_M * trials / 2
     eye = rrb.EyeControls3D(
@@ -394,6 +400,6 @@ def motion_blueprint(track: str, trials: int = 1, tracking: bool = False) -> rrb
             rrb.Vertical(*side) if tracking else side[0],
             column_shares=[4, 1] if not tracking else [3, 2],
         ),
-        rrb.TimePanel(timeline="motion"),
+        rrb.TimePanel(timeline=scene.TIMELINE),
         collapse_panels=True,
     )

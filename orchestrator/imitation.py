@@ -140,7 +140,7 @@ def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
     try:
         config = yaml.safe_load(config_path.read_text())
         with np.load(path, allow_pickle=False) as arrays:
-            offsets, errors = np.asarray(arrays["offsets"], dtype=np.float64), arrays["errors"]
+            offsets, tracking = np.asarray(arrays["offsets"], dtype=np.float64), arrays["tracking"]
     except (OSError, ValueError, KeyError, yaml.YAMLError) as exc:
         raise UserError(f"policy.a_hat: {folder} is not a samcon trial's folder: {exc}") from None
     clip = config.get("task", {}).get("imitate") if isinstance(config, dict) else None
@@ -149,6 +149,6 @@ def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
     act_dim = task_info(task).act_dim
     if offsets.ndim != 2 or offsets.shape[1] != act_dim or not np.isfinite(offsets).all():
         raise UserError(f"{path}: offsets of shape {offsets.shape}, expected (steps, {act_dim}), finite")
-    if len(errors) != len(offsets):
-        raise UserError(f"{path}: samcon reconstructed {len(errors)} of its {len(offsets)} steps; let it finish")
+    if len(tracking) != len(offsets):
+        raise UserError(f"{path}: samcon reconstructed {len(tracking)} of its {len(offsets)} steps; let it finish")
     return policy.model_copy(update={"offsets": tuple(map(tuple, offsets.tolist()))})

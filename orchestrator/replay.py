@@ -16,7 +16,7 @@ import yaml
 from pydantic import ValidationError
 
 from orchestrator import imitation, scene
-from orchestrator.dashboard import motion_blueprint
+from orchestrator.dashboard import motion_blueprint, root_path
 from orchestrator.errors import UserError
 from orchestrator.sweep import TrialConfig
 from workers.contract import wire
@@ -95,16 +95,16 @@ def record(config: TrialConfig, job: wire.Job, rec: rr.RecordingStream) -> Recor
     task = Task(job.task)
     root = f"motion/{job.job_id.split('/')[0]}"
     tracking = isinstance(job.task, ImitateSpec)
-    rec.send_blueprint(motion_blueprint(scene.body_paths(task.env.model, root)[1], tracking=tracking))
+    rec.send_blueprint(motion_blueprint(root_path(task.env, root), tracking=tracking))
     scene.log_scene(rec, root, task.env.model, tracking)
-    scene.log_recorded(rec, root, task.env.model, 0.0, motion, f"{root}/errors")
+    scene.log_recorded(rec, root, task.env.model, motion, f"{root}/errors", None)
     task.env.close()
     return motion
 
 
 def record_clip(task: ImitateSpec, rec: rr.RecordingStream, cycles: int = 3) -> int:
     """Play a clip kinematically on its character (`cycles` times when it loops) and log its scene
-    and motion to `rec`; returns the number of frames."""
+    and motion to `rec`, at the clip's times; returns the number of frames."""
     env = Task(task).env
     assert isinstance(env, Imitation)
     duration = env.clip.duration * (cycles if env.clip.loop else 1)
@@ -114,7 +114,7 @@ def record_clip(task: ImitateSpec, rec: rr.RecordingStream, cycles: int = 3) -> 
         env.set_reference(env.data, float(t))
         xpos[i], xquat[i] = env.data.xpos, env.data.xquat
     root = "motion/clip"
-    rec.send_blueprint(motion_blueprint(scene.body_paths(env.model, root)[1]))
+    rec.send_blueprint(motion_blueprint(root_path(env, root)))
     scene.log_geometry(rec, root, env.model)
     scene.log_motion(rec, root, env.model, times, xpos, xquat)
     return len(times)

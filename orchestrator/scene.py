@@ -1,9 +1,10 @@
 """A MuJoCo model drawn in Rerun: an entity per body, its geoms under it at their local poses.
 
 Geoms are logged once, static. A recorded motion moves the bodies: per frame, each body's world
-pose (MuJoCo's xpos and xquat) as a Transform3D, sent in one columnar call per body. A tracking
-task's reference (the ghost) is the same model drawn translucent, without the world's geoms, under
-<root>/ghost beside the character.
+pose (MuJoCo's xpos and xquat) as a Transform3D, sent in one columnar call per body, on the
+`clip_time` timeline (seconds: the task's clock, which on a tracking task is the clip's time). A
+tracking task's reference (the ghost) is the same model drawn translucent, without the world's
+geoms, under <root>/ghost beside the character.
 MuJoCo writes quaternions w x y z, Rerun x y z w; Rerun's capsules run from their origin along +z,
 MuJoCo's are centred.
 """
@@ -17,7 +18,9 @@ import numpy as np
 import rerun as rr
 
 from workers.contract.kinds import Recorded
+from workers.contract.motion import TRACKING_ERRORS
 
+TIMELINE = "clip_time"
 PLANE_HALF_EXTENT = 10.0  # metres drawn of an infinite plane (size 0)
 _G = mujoco.mjtGeom
 
@@ -28,7 +31,7 @@ def body_paths(model: mujoco.MjModel, root: str) -> list[str]:
 
 GHOST_RGBA = (120, 190, 255, 90)  # the reference character: pale blue, translucent
 GHOST_OFFSET_M = 1.0  # beside its character, along +y
-ERROR_NAMES = ("joint angle (rad)", "root position (m)", "end effector (m)")
+ERROR_NAMES = tuple(f"{name} ({unit})" for name, unit in zip(TRACKING_ERRORS, ("m", "rad", "m", "rad", "rad/s")))
 
 
 def log_geometry(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, ghost: bool = False) -> int:
@@ -50,10 +53,17 @@ def log_geometry(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, ghos
 
 
 def log_motion(
-    rec: rr.RecordingStream, root: str, model: mujoco.MjModel, times: np.ndarray, xpos: np.ndarray, xquat: np.ndarray
+    rec: rr.RecordingStream,
+    root: str,
+    model: mujoco.MjModel,
+    times: np.ndarray,
+    xpos: np.ndarray,
+    xquat: np.ndarray,
+    iteration: int | None = None,
 ) -> None:
-    """Body poses per frame on the `motion` timeline (seconds); the world body never moves."""
-    index = [rr.TimeColumn("motion", duration=times)]
+    """Body poses per frame at `times` on the TIMELINE (seconds), and where given at `iteration` on
+    the `iteration` timeline; the world body never moves."""
+    index = _index(times, iteration)
     for b, path in enumerate(body_paths(model, root)):
         if b == 0:
             continue
@@ -103,16 +113,32 @@ def log_scene(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, trackin
         log_geometry(rec, f"{root}/ghost", model, ghost=True)
 
 
+def frame_times(motion: Recorded) -> np.ndarray:
+    """Each frame's place on the TIMELINE: the task's clock from the recording's start, on the grid
+    of control steps (the start rounded to the nearest step: at most half a step off), so that the
+    frames of recordings that start anywhere in a clip fall on the same instants, and at each the
+    latest recording shows rather than two alternating frame by frame."""
+    first = round(motion.start_time / motion.frame_dt)
+    return (first + np.arange(len(motion.xpos))) * motion.frame_dt
+
+
 def log_recorded(
-    rec: rr.RecordingStream, root: str, model: mujoco.MjModel, start: float, motion: Recorded, errors: str
+    rec: rr.RecordingStream, root: str, model: mujoco.MjModel, motion: Recorded, errors: str, iteration: int | None
 ) -> None:
-    """A recorded episode from `start` seconds on the motion timeline: the character's bodies, and
-    where there is one the ghost's, and the tracking errors per frame under `errors` (an entity per
-    recording, so that a plot does not join one recording's errors to the next one's)."""
-    times = start + motion.frame_dt * np.arange(len(motion.xpos))
-    log_motion(rec, root, model, times, motion.xpos, motion.xquat)
+    """A recorded episode at its `frame_times` (and `iteration`, where given): the character's
+    bodies, and where there is one the ghost's, and the tracking errors per frame under `errors` (an
+    entity per recording, so that a plot does not join one recording's errors to another's)."""
+    times = frame_times(motion)
+    log_motion(rec, root, model, times, motion.xpos, motion.xquat, iteration)
     if len(motion.ghost_xpos):
-        log_motion(rec, f"{root}/ghost", model, times, motion.ghost_xpos, motion.ghost_xquat)
+        log_motion(rec, f"{root}/ghost", model, times, motion.ghost_xpos, motion.ghost_xquat, iteration)
         rec.log(errors, rr.SeriesLines(names=list(ERROR_NAMES)), static=True)
-        index = [rr.TimeColumn("motion", duration=times)]
-        rec.send_columns(errors, indexes=index, columns=rr.Scalars.columns(scalars=motion.errors))
+        per_frame = rr.Scalars.columns(scalars=motion.tracking[:, : len(TRACKING_ERRORS)])
+        rec.send_columns(errors, indexes=_index(times, iteration), columns=per_frame)
+
+
+def _index(times: np.ndarray, iteration: int | None) -> list:
+    index = [rr.TimeColumn(TIMELINE, duration=times)]
+    if iteration is not None:
+        index.append(rr.TimeColumn("iteration", sequence=np.full(len(times), iteration)))
+    return index

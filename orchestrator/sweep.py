@@ -41,7 +41,7 @@ from orchestrator.errors import UserError
 from orchestrator.imitation import ImitateConfig
 from orchestrator.schedule import Pbt, ScheduleSpec
 from orchestrator.search import Choice, LogUniform, SearchSpec, Uniform
-from workers.contract.motion import ImitateSpec
+from workers.contract.motion import TRACKING_METRICS, ImitateSpec
 from workers.contract.policies import TRACKING_ONLY, LinearPolicy, PolicySpec
 from workers.contract.tasks import TaskSpec
 from workers.simulation.tasks import task_ids
@@ -348,7 +348,7 @@ def _check_run_keys(base: SweepFile, report: _Report) -> None:
     """What a search and a schedule name: keys a search may vary, metrics the algorithm reports,
     milestones inside the budget."""
     problems = []
-    metrics = metric_names(base.algorithm)
+    metrics = metric_names(base.algorithm, isinstance(base.task, ImitateConfig))
     if base.search is not None:
         if base.sweep.grid or base.sweep.zip:
             problems.append(
@@ -409,11 +409,12 @@ def _check_pbt(base: SweepFile, pbt: Pbt, report: _Report) -> list[str]:
     return problems
 
 
-def metric_names(algorithm: str) -> list[str]:
+def metric_names(algorithm: str, tracking: bool) -> list[str]:
     """The metrics of a trial's rows that a search or a schedule may judge by (not timings: they
-    differ between runs)."""
+    differ between runs), with the tracking ones on a tracking task."""
     fields = [f.name for f in dataclasses.fields(algorithms.get(algorithm).metrics) if not f.metadata.get("timing")]
-    return ["iteration", "episodes", "env_steps", *(name for name in fields if name not in ("episodes", "env_steps"))]
+    own = [name for name in fields if name not in ("episodes", "env_steps", "tracking")]
+    return ["iteration", "episodes", "env_steps", *own, *(TRACKING_METRICS if tracking else ())]
 
 
 def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:

@@ -8,18 +8,19 @@ import mujoco
 import numpy as np
 import pytest
 
+from algorithms.common.tracking import tracking_means
 from orchestrator.errors import UserError
 from orchestrator.imitation import ImitateConfig, clip_file, resolve
 from tests.conftest import read_metrics, run_cli
 from tests.test_resume import write
 from workers.contract import wire
 from workers.contract.kinds import Evaluate, SlotState
-from workers.contract.motion import ImitateSpec
+from workers.contract.motion import REWARD_TERMS, TRACKING_COLUMNS, TRACKING_ERRORS, TRACKING_METRICS, ImitateSpec
 from workers.contract.policies import LinearPolicy, NumpyPolicy
 from workers.simulation.collect import run_slot
 from workers.simulation.motion.character import humanoid_xml
 from workers.simulation.motion.clip import FRAME_WIDTH, JOINTS, ClipError, parse
-from workers.simulation.motion.imitate import Imitation
+from workers.simulation.motion.imitate import Imitation, episode_row
 from workers.simulation.tasks import Task
 
 # DeepMimic's humanoid, Y-up: each joint's offset from its parent's (pybullet's humanoid.urdf,
@@ -140,14 +141,38 @@ def _about_z(angle: float) -> np.ndarray:
 def test_playing_the_reference_gets_the_maximal_reward_at_every_step():
     env = humanoid_task("walk")
     env.reset(seed=3)
-    for _ in range(2 * env.max_episode_steps // 10):  # past the end of a cycle
+    sums, steps = np.zeros(len(TRACKING_COLUMNS)), 2 * env.max_episode_steps // 10  # past the end of a cycle
+    for _ in range(steps):
         t = env.data.time + env.dt
         env.set_reference(env.data, t)
         env.set_reference(env.ghost, t)
         assert env.reward() == pytest.approx(1.0, abs=1e-12)
-        assert np.allclose(env.errors, 0.0, atol=1e-7)
+        sums += env.tracking
+    means = tracking_means(episode_row(sums, steps)[None], tracked=True)
+    assert means is not None and list(means) == list(TRACKING_METRICS)
+    assert all(means[name] == pytest.approx(0.0, abs=1e-7) for name in TRACKING_ERRORS)
+    assert all(means[name] == pytest.approx(1.0, abs=1e-12) for name in REWARD_TERMS)
+    assert means["success"] == 1.0
     env.data.qpos[0] += 0.05  # the root 5 cm off: less
     assert env.reward() < 0.999
+
+
+@pytest.mark.parametrize("offset, failed", [((0.03, -0.04, 0.0), 0.0), ((0.6, 0.0, 0.8), 1.0)])
+def test_a_root_offset_is_root_error_alone_and_fails_past_half_a_metre(offset, failed):
+    """Bodies' positions count relative to their own root, so a character moved whole is off by
+    the offset in root_error and not at all in body_error; the failure rule reads world positions."""
+    env = humanoid_task("walk")
+    env.set_reference(env.data, 0.4)
+    env.set_reference(env.ghost, 0.4)
+    env.data.qpos[0:3] += offset
+    mujoco.mj_kinematics(env.model, env.data)
+    env.reward()
+    row = dict(zip(TRACKING_COLUMNS, env.tracking))
+    assert row["root_error"] == pytest.approx(np.linalg.norm(offset), rel=1e-12)
+    assert row["body_error"] == pytest.approx(0.0, abs=1e-12)
+    assert row["root_rotation_error"] == row["joint_velocity_error"] == 0.0
+    assert row["body_rotation_error"] == pytest.approx(0.0, abs=1e-7)  # arccos of a dot product near 1
+    assert row["root_reward"] < 1.0 and row["pose_reward"] == pytest.approx(1.0) and row["failed"] == failed
 
 
 def test_reference_state_initialization_is_seeded():
@@ -265,6 +290,8 @@ def test_clip_show_records_the_clip_played_on_the_humanoid(tmp_path):
     env = humanoid_task("walk")
     assert frames == len(np.arange(0.0, 3 * env.clip.duration + 1e-9, env.dt))  # three cycles of a looping clip
     assert recording.rows["/motion/clip/head"] == frames
+    clip_times = np.array(recording.columns["/motion/clip/head:clip_time"]) / 1e9  # the dashboard's timeline
+    np.testing.assert_allclose(clip_times, np.arange(frames) * env.dt, atol=1e-9)
     env.set_reference(env.data, 10 * env.dt)
     heads = np.reshape(recording.columns["/motion/clip/head:Transform3D:translation"], (frames, 3))
     np.testing.assert_allclose(
@@ -334,6 +361,10 @@ def test_a_slot_continues_on_another_worker_where_it_stopped():
     np.testing.assert_array_equal(whole.obs, np.concatenate([head.obs, tail.obs]))
     np.testing.assert_array_equal(whole.rewards, np.concatenate([head.rewards, tail.rewards]))
     assert whole.episode_lengths.tolist() == [*head.episode_lengths, *tail.episode_lengths]
+    # the episode that ends in the second job has the tracking row of all its 30 steps
+    assert (len(head.tracking), len(tail.tracking)) == (0, 1) and head.end.tracking.shape == (len(TRACKING_COLUMNS),)
+    np.testing.assert_array_equal(whole.tracking, tail.tracking)
+    np.testing.assert_array_equal(whole.end.tracking, tail.end.tracking)
 
 
 def test_a_character_of_your_own_plays_the_joints_its_map_names(tmp_path):

@@ -13,7 +13,7 @@ from hypothesis.extra import numpy as hnp
 from pydantic import BaseModel
 
 from workers.contract import wire
-from workers.contract.kinds import Evaluate, Evaluated
+from workers.contract.kinds import Collect, Evaluate, Evaluated
 from workers.contract.policies import LinearPolicy, MlpPolicy
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
@@ -152,7 +152,7 @@ def _set(header, path, value):
 
 MALFORMED = {
     "wrong magic": lambda raw: b"PKL\x80" + raw[4:],
-    "newer version": lambda raw: raw[:4] + struct.pack("<H", 3) + raw[6:],
+    "newer version": lambda raw: raw[:4] + struct.pack("<H", wire.VERSION + 1) + raw[6:],
     "truncated": lambda raw: raw[:-3],
     "trailing bytes": lambda raw: raw + b"\0" * 8,
     "header not json": lambda raw: raw[:10] + b"\xff" + raw[11:],
@@ -225,3 +225,58 @@ def test_inconsistent_trajectories_are_rejected():
         except wire.ProtocolError:
             continue
         pytest.fail(f"accepted trajectories where {name}")
+
+
+def _forged(rows: np.ndarray, at: tuple, value: float) -> np.ndarray:
+    rows = rows.copy()
+    rows[at] = value
+    return rows
+
+
+def test_tracking_rows_round_trip_and_malformed_ones_are_rejected():
+    """On a tracking task the results that ran episodes carry tracking rows: per episode (Evaluated,
+    Collected, with the running sums in the slot's state) and per frame (Recorded). A reply whose
+    rows do not fit its episodes or frames, are of another width, or hold a value out of range is
+    refused."""
+    from orchestrator.imitation import ImitateConfig, resolve
+    from tests.test_collect import collect_job
+    from workers.contract.kinds import WIDTH, Record
+    from workers.simulation.handlers import JobRunner
+
+    walk = resolve(ImitateConfig(imitate="walk", episode_seconds=0.5))  # 15 steps
+    normalizer = {"obs_mean": np.zeros(225), "obs_std": np.ones(225)}
+    params = np.zeros(225 * 28 + 28)
+    jobs = [
+        wire.Job(
+            job_id="t/e",
+            task=walk,
+            policy=LinearPolicy(),
+            requests=(Evaluate(params=params, **normalizer, seeds=np.arange(2)),),
+        ),
+        collect_job("t/c", [0], 20, task=walk),
+        wire.Job(
+            job_id="t/r", task=walk, policy=LinearPolicy(), requests=(Record(params=params, **normalizer, seed=3),)
+        ),
+    ]
+    runner = JobRunner("here")
+    for job, rows in zip(jobs, (2, 1, 16)):  # episodes; one ended in 20 steps; the reset and 15 steps
+        reply = runner.run(job)
+        assert_same(wire.decode(wire.encode(reply), wire.Reply, job.kind), reply)
+        [result] = reply.results
+        good = result.tracking
+        assert good.shape == (rows, WIDTH) and (good[:, 5:10] > 0).all(), good
+        bad = {
+            "a row missing": good[:-1],
+            "another width": good[:, :-1],
+            "a NaN": _forged(good, (0, 1), np.nan),
+            "a negative error": _forged(good, (0, 2), -0.1),
+            "a reward term above 1": _forged(good, (0, 6), 1.5),
+            "failed neither 0 nor 1": _forged(good, (0, -1), 0.5),
+        }
+        if job.kind is Collect:
+            bad["sums of another width"] = result.end.model_copy(update={"tracking": np.zeros(3)})
+        for name, changed in bad.items():
+            update = {"end": changed} if name.startswith("sums") else {"tracking": changed}
+            forged = reply.model_copy(update={"results": (result.model_copy(update=update),)})  # skips validation
+            with pytest.raises(wire.ProtocolError):
+                wire.decode(wire.encode(forged), wire.Reply, job.kind)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,8 @@ from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_dashboard import Recording
 from tests.test_resume import assert_same_results, checkpoint_written, killed_and_resumed, metrics_rows, write
 from workers.contract import wire
-from workers.contract.kinds import Record, Recorded, Simulate, Simulated
+from workers.contract.kinds import WIDTH, Record, Recorded, Simulate, Simulated
+from workers.contract.motion import REWARD_TERMS, TRACKING_ERRORS
 from workers.contract.policies import FeedbackPolicy, OpenLoopPolicy
 from workers.simulation.handlers import JobRunner
 from workers.simulation.motion.control import a_hat_row
@@ -86,8 +88,8 @@ def test_samcon_on_a_second_of_walk_ends_below_the_tracking_cost_of_zero_offsets
     assert [row["steps_done"] for row in rows] == list(range(3, 31, 3))  # 10 windows of 0.1 s
     assert "the sequence is complete" in result.stdout
     with np.load(trial / "best_policy.npz") as saved:
-        offsets, errors = saved["offsets"], saved["errors"]
-    assert offsets.shape == (30, 28) and errors.shape == (30, 3) and np.abs(offsets).max() > 0
+        offsets, tracking = saved["offsets"], saved["tracking"]
+    assert offsets.shape == (30, 28) and tracking.shape == (30, WIDTH) and np.abs(offsets).max() > 0
     task = resolve(ImitateConfig(**WALK))
     policy = OpenLoopPolicy(steps=30)
     window = {"start": np.zeros(0), "sigma": 0.0, "noise_seed": 0}
@@ -116,7 +118,7 @@ def test_a_window_starts_where_the_last_one_ended_on_any_copy_of_the_task():
     whole = window(runners[0], np.zeros(0), offsets)
     head = window(runners[0], np.zeros(0), offsets[:3])
     tail = window(runners[1], head.end, offsets[3:])
-    np.testing.assert_array_equal(whole.errors, np.vstack([head.errors, tail.errors]))
+    np.testing.assert_array_equal(whole.tracking, np.vstack([head.tracking, tail.tracking]))
     np.testing.assert_array_equal(whole.end, tail.end)
     assert whole.cost == pytest.approx(head.cost + tail.cost, rel=1e-12)
 
@@ -209,11 +211,20 @@ def test_the_ghost_and_the_tracking_errors_are_in_the_recordings_and_the_replay(
         assert motion.rows[ghost] == frames and any(k.startswith(ghost + "/") for k in motion.static), body
     assert "/motion/c0-s0/ghost/floor" not in motion.static  # the ghost has the character's bodies only
     assert motion.rows["/motion/c0-s0/errors/i8"] == frames  # samcon's trial ends after its 8th window
-    assert curves.rows["/trials/tracking/c0-s0"] == 1  # one motion recording: when the trial ended
-    [scalars] = [v for k, v in curves.columns.items() if k.startswith("/trials/tracking/c0-s0:") and "Scalars" in k]
+    # the errors per frame after the reset are those of the path samcon found, at the clip's times
     with np.load(samcon_trial / "best_policy.npz") as saved:
-        errors = saved["errors"]
-    assert len(scalars[0]) == 3 and scalars[0][2] == pytest.approx(errors[:, 2].sum() / frames, rel=1e-9)
+        tracking = saved["tracking"]
+    per_frame = np.array(motion.columns["/motion/c0-s0/errors/i8:Scalars:scalars"])
+    np.testing.assert_allclose(per_frame[1:], tracking[:, : len(TRACKING_ERRORS)], rtol=1e-9)
+    dt = task_info(resolve(ImitateConfig(**WALK))).frame_dt
+    times = motion.columns["/motion/c0-s0/errors/i8:clip_time"]  # in nanoseconds
+    np.testing.assert_allclose(times, np.arange(frames) * dt * 1e9, atol=1)
+    assert motion.columns["/motion/c0-s0/pelvis:iteration"] == [8] * frames
+    # per iteration, the rows' tracking metrics: the best path's over its latest window
+    rows = [json.loads(line) for line in (samcon_trial / "metrics.jsonl").read_text().splitlines()]
+    assert [row["root_error"] for row in rows[-1:]] == [pytest.approx(tracking[-3:, 0].mean(), rel=1e-12)]
+    for view, keys in (("tracking", (*TRACKING_ERRORS, "success")), ("reward_terms", REWARD_TERMS)):
+        assert curves.columns[f"/trials/{view}/c0-s0:Scalars:scalars"] == [[row[k] for k in keys] for row in rows]
 
     saved_rrd = tmp_path / "replay.rrd"
     result = run_cli("replay", str(run_dir), "--trial", "c0-s0", "--save", str(saved_rrd))
@@ -222,6 +233,7 @@ def test_the_ghost_and_the_tracking_errors_are_in_the_recordings_and_the_replay(
     replay = Recording(saved_rrd)
     assert all(replay.rows[f"/motion/c0-s0/ghost/{body}"] == frames for body in bodies)
     assert replay.rows["/motion/c0-s0/errors"] == frames
+    assert replay.columns["/motion/c0-s0/errors:clip_time"] == times  # the dashboard's timeline
 
 
 def test_policies_that_do_not_fit_the_algorithm_or_the_task_exit_2(tmp_path, samcon_trial):
@@ -229,7 +241,7 @@ def test_policies_that_do_not_fit_the_algorithm_or_the_task_exit_2(tmp_path, sam
     incomplete.mkdir()
     (incomplete / "config.yaml").write_text((samcon_trial / "config.yaml").read_text())
     with np.load(samcon_trial / "best_policy.npz") as saved:
-        np.savez(incomplete / "best_policy.npz", offsets=saved["offsets"], errors=saved["errors"][:12])
+        np.savez(incomplete / "best_policy.npz", offsets=saved["offsets"], tracking=saved["tracking"][:12])
     fb = feedback(samcon_trial)
     cases = {
         "ppo open loop": (
@@ -316,8 +328,11 @@ def test_tracking_jobs_round_trip_and_malformed_ones_get_a_job_error_naming_the_
     with pytest.raises(ValueError, match="offsets must be finite"):
         Simulate(start=np.zeros(0), offsets=np.full((3, 28), np.nan), sigma=0.1, noise_seed=5)
     poses = {"episode_return": 1.0, "frame_dt": 0.03, "xpos": np.zeros((2, 3, 3)), "xquat": np.zeros((2, 3, 4))}
-    with pytest.raises(ValueError, match="the ghost's poses and the errors must be"):
-        Recorded(**poses, ghost_xpos=np.zeros((2, 3, 3)), ghost_xquat=np.zeros((2, 3, 4)), errors=np.zeros((1, 3)))
+    ghost = {"ghost_xpos": np.zeros((2, 3, 3)), "ghost_xquat": np.zeros((2, 3, 4))}
+    with pytest.raises(ValueError, match=rf"tracking must be \(2, {WIDTH}\), not \(1, {WIDTH}\)"):
+        Recorded(**poses, **ghost, start_time=0.0, tracking=np.zeros((1, WIDTH)))
+    with pytest.raises(ValueError, match="the ghost's poses must be"):
+        Recorded(**poses, **{k: v[:1] for k, v in ghost.items()}, start_time=0.0, tracking=np.zeros((2, WIDTH)))
 
 
 def test_samcon_keeps_the_cheapest_paths_and_those_that_fell_only_when_nothing_else_is_left():
@@ -336,7 +351,7 @@ def test_samcon_keeps_the_cheapest_paths_and_those_that_fell_only_when_nothing_e
     def window(cost: float, ended: bool) -> Simulated:
         rows = np.full((3, 2), cost)
         return Simulated(
-            actions=rows, cost=cost, reward=3 - cost, errors=np.zeros((3, 3)), ended=ended, end=np.full(4, cost)
+            actions=rows, cost=cost, reward=3 - cost, tracking=np.zeros((3, WIDTH)), ended=ended, end=np.full(4, cost)
         )
 
     samcon.ask()

@@ -71,19 +71,24 @@ def timing(description: str) -> Any:
 @dataclass(frozen=True)
 class Metrics:
     """What every trial reports of an iteration; an algorithm's subclass adds its own fields
-    (declared with `internal`, `returns` or `reported`), written in this order to metrics.jsonl."""
+    (declared with `internal`, `returns` or `reported`), written in this order to metrics.jsonl,
+    and on a tracking task the `tracking` means (algorithms/common/tracking.py) after them."""
 
     episodes: int  # completed in this iteration
     env_steps: int  # in this iteration
     best_return: float | None  # the best policy's so far
     mean_return: float | None  # of this iteration's episodes (None when none ended)
+    # TRACKING_METRICS by name; None off tracking tasks, whose rows then have none of these keys.
+    tracking: dict[str, float | None] | None = field(default=None, kw_only=True)
 
     @classmethod
     def plotted(cls, view: str) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get("plot") == view)
 
     def row(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        row = dataclasses.asdict(self)
+        tracking = row.pop("tracking")
+        return row | (tracking or {})
 
 
 @dataclass(frozen=True)

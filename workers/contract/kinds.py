@@ -4,6 +4,11 @@ declarations) and the worker handler that answers (`workers/simulation/handlers.
 
 Every request runs on the job's task and policy spec. Observations are normalized by
 (obs_mean, obs_std) and, where obs_clip > 0, clipped to +-obs_clip.
+
+On a tracking task, results carry tracking rows: one row of TRACKING_COLUMNS
+(workers/contract/motion.py) per episode (each error and term its mean over the episode's steps,
+failed 1.0 when any step failed), per step or per frame, as each kind says; other tasks leave them
+empty (0 rows).
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field, model_validator
 
+from workers.contract.motion import TRACKING_COLUMNS, TRACKING_ERRORS
 from workers.contract.wire import (
     BoolVector,
     IntVector,
@@ -27,21 +33,46 @@ from workers.contract.wire import (
 )
 
 Seed = Field(ge=0, lt=2**63)
+WIDTH = len(TRACKING_COLUMNS)
+_TERMS = len(TRACKING_ERRORS)  # the column the reward terms start at; failed is the last
+
+
+def no_tracking() -> np.ndarray:
+    """The tracking rows of a task that is not a tracking one."""
+    return np.zeros((0, WIDTH))
+
+
+def check_tracking(rows: np.ndarray, counts: tuple[int, ...], what: str) -> None:
+    """Tracking rows must be one of `counts` rows of TRACKING_COLUMNS, finite, the errors
+    non-negative, the reward terms within [0, 1] and failed 0 or 1."""
+    if rows.shape[1:] != (WIDTH,) or rows.shape[0] not in counts:
+        raise ValueError(f"{what} must be ({' or '.join(map(str, sorted(set(counts))))}, {WIDTH}), not {rows.shape}")
+    if not len(rows):  # a gymnasium task's: every reply a coordinator decodes pays for this check
+        return
+    errors, terms, failed = rows[:, :_TERMS], rows[:, _TERMS:-1], rows[:, -1]
+    # NaN fails every comparison
+    if not (errors.min() >= 0 and terms.min() >= 0 and terms.max() <= 1 and np.isfinite(errors).all()):
+        raise ValueError(f"{what} must be finite, errors non-negative and reward terms within [0, 1]")
+    if not ((failed == 0.0) | (failed == 1.0)).all():
+        raise ValueError(f"{what}: failed must be 0 or 1")
 
 
 class Evaluated(Result):
-    """Episode returns and lengths, and statistics of the observations the policy saw."""
+    """Episode returns and lengths, statistics of the observations the policy saw, and on a tracking
+    task the tracking row of each episode."""
 
     returns: Vector
     lengths: IntVector
     obs_count: int = Field(ge=0)
     obs_mean: Vector
     obs_m2: Vector  # sums of squared deviations from obs_mean
+    tracking: Matrix = Field(default_factory=no_tracking)  # (episodes or 0, WIDTH)
 
     @model_validator(mode="after")
     def _consistent(self) -> Evaluated:
         if self.lengths.shape != self.returns.shape or self.obs_m2.shape != self.obs_mean.shape:
             raise ValueError("returns and lengths, obs_mean and obs_m2 must match in shape")
+        check_tracking(self.tracking, (0, len(self.returns)), "tracking")
         if (self.lengths < 1).any() or self.obs_count != int(self.lengths.sum()):
             raise ValueError("episode lengths must be positive and sum to obs_count")
         if not all_finite(self.returns, self.obs_mean, self.obs_m2) or (self.obs_m2 < 0).any():
@@ -88,11 +119,16 @@ class SlotState(Part):
     steps: int = Field(ge=0)  # into the current episode
     episodes: int = Field(ge=0)  # started in this slot
     episode_return: float
+    # On a tracking task, the sums of the tracking rows of the current episode's steps (WIDTH); empty
+    # before the slot first runs and on other tasks.
+    tracking: Vector = Field(default_factory=lambda: np.zeros(0))
 
     @model_validator(mode="after")
     def _finite(self) -> SlotState:
-        if not all_finite(self.physics, self.obs, np.array(self.episode_return)):
+        if not all_finite(self.physics, self.obs, np.array(self.episode_return), self.tracking):
             raise ValueError("a slot's state must be finite")
+        if self.tracking.shape not in ((0,), (WIDTH,)) or (self.tracking < 0).any():
+            raise ValueError(f"a slot's tracking sums must be {WIDTH} non-negative numbers, or none")
         return self
 
 
@@ -109,6 +145,7 @@ class Collected(Result):
     episode_returns: Vector  # of the episodes completed in this stretch
     episode_lengths: IntVector
     end: SlotState
+    tracking: Matrix = Field(default_factory=no_tracking)  # (K or 0, WIDTH) their tracking rows
 
     @model_validator(mode="after")
     def _consistent(self) -> Collected:
@@ -125,6 +162,7 @@ class Collected(Result):
             raise ValueError("episode_returns and episode_lengths must match, lengths positive")
         if not all_finite(self.obs, self.actions, self.rewards, self.final_obs, self.episode_returns):
             raise ValueError("trajectories must be finite")
+        check_tracking(self.tracking, (len(self.episode_returns) if len(self.end.tracking) else 0,), "tracking")
         return self
 
     def _per_step(self) -> tuple[np.ndarray, ...]:
@@ -178,17 +216,19 @@ class Collect(Request):
 
 
 class Recorded(Result):
-    """An episode's body poses (MuJoCo's xpos, and xquat as w x y z) per frame, the reset first; on
-    a tracking task also the reference's (the ghost) and the tracking errors per frame (joint angle,
-    root, end effector), which other tasks leave empty."""
+    """An episode's body poses (MuJoCo's xpos, and xquat as w x y z) per frame, the reset first, and
+    the task's clock at the reset (a tracking task's is the clip's time; gymnasium's starts at 0);
+    on a tracking task also the reference's poses (the ghost) and the tracking row of each frame,
+    which other tasks leave empty."""
 
     episode_return: float
     frame_dt: float = Field(gt=0)
+    start_time: float = Field(ge=0, le=1e6)  # seconds
     xpos: Tensor3
     xquat: Tensor3
     ghost_xpos: Tensor3
     ghost_xquat: Tensor3
-    errors: Matrix
+    tracking: Matrix  # (frames or 0, WIDTH)
 
     @model_validator(mode="after")
     def _consistent(self) -> Recorded:
@@ -196,13 +236,12 @@ class Recorded(Result):
         if frames < 1 or three != 3 or self.xquat.shape != (frames, bodies, 4):
             raise ValueError(f"xpos {self.xpos.shape} and xquat {self.xquat.shape} must be (frames, bodies, 3 and 4)")
         tracked = self.ghost_xpos.shape[0] > 0
-        ghost = ((frames, bodies, 3), (frames, bodies, 4), (frames, 3)) if tracked else ((0, 0, 3), (0, 0, 4), (0, 3))
-        if (self.ghost_xpos.shape, self.ghost_xquat.shape, self.errors.shape) != ghost:
-            raise ValueError(f"the ghost's poses and the errors must be {ghost}")
-        if not all_finite(self.xpos, self.xquat, self.ghost_xpos, self.ghost_xquat, self.errors):
-            raise ValueError("poses and errors must be finite")
-        if not all_finite(np.array(self.episode_return)):
-            raise ValueError("the return must be finite")
+        ghost = ((frames, bodies, 3), (frames, bodies, 4)) if tracked else ((0, 0, 3), (0, 0, 4))
+        if (self.ghost_xpos.shape, self.ghost_xquat.shape) != ghost:
+            raise ValueError(f"the ghost's poses must be {ghost}")
+        check_tracking(self.tracking, (frames if tracked else 0,), "tracking")
+        if not all_finite(self.xpos, self.xquat, self.ghost_xpos, self.ghost_xquat, np.array(self.episode_return)):
+            raise ValueError("poses and the return must be finite")
         return self
 
 
@@ -265,21 +304,22 @@ class Perturb(Request):
 
 
 class Simulated(Result):
-    """What one sampled window did: the actions applied, the tracking cost and errors per step, and
-    the physics state it ended in."""
+    """What one sampled window did: the actions applied, the tracking cost, the tracking row of each
+    step, and the physics state it ended in."""
 
     actions: Matrix  # (steps, act_dim) the sampled offsets, clipped to the action bounds
     cost: float = Field(ge=0)  # sum over steps of 1 - reward, and 1 per step the window lost to a fall
     reward: float  # sum over the steps run
-    errors: Matrix  # (steps, 3) joint-angle, root and end-effector errors after each step
+    tracking: Matrix  # (steps, WIDTH) after each step
     ended: bool  # the character fell (early termination) or the physics failed
     end: Vector  # MuJoCo's integration state after the window
 
     @model_validator(mode="after")
     def _consistent(self) -> Simulated:
-        if self.errors.shape != (self.actions.shape[0], 3) or self.actions.shape[0] < 1:
-            raise ValueError("errors must be (steps, 3) for at least one step of actions")
-        if not all_finite(self.actions, self.errors, self.end, np.array(self.reward)):
+        if self.actions.shape[0] < 1:
+            raise ValueError("a window has at least one step of actions")
+        check_tracking(self.tracking, (self.actions.shape[0],), "tracking")
+        if not all_finite(self.actions, self.end, np.array(self.reward)):
             raise ValueError("a simulated window's numbers must be finite")
         return self
 

@@ -11,6 +11,18 @@ from pydantic import BaseModel, ConfigDict, Field
 MAX_CLIP_CHARS = 600_000
 MAX_XML_CHARS = 200_000
 
+# What a tracking task measures at every step, the columns of its tracking rows in this order: the
+# tracking errors as MimicKit reports them, the reward's terms (each exp(-scale * error), the
+# `Reward` below), and whether the step failed ProtoMotions' rule (1.0) or not (0.0). Every result
+# that runs episodes on a tracking task carries such rows (workers/contract/kinds.py);
+# workers/simulation/motion/imitate.py says how each is measured.
+TRACKING_ERRORS = ("root_error", "root_rotation_error", "body_error", "body_rotation_error", "joint_velocity_error")
+REWARD_TERMS = ("pose_reward", "velocity_reward", "end_effector_reward", "root_reward", "com_reward")
+TRACKING_COLUMNS = (*TRACKING_ERRORS, *REWARD_TERMS, "failed")
+# What a trial's metrics rows add on a tracking task: each error's and term's mean, and `success`,
+# the share that did not fail.
+TRACKING_METRICS = (*TRACKING_ERRORS, "success", *REWARD_TERMS)
+
 
 class Reward(BaseModel):
     """DeepMimic's tracking reward: sum over terms of weight * exp(-scale * error), divided by the

@@ -17,6 +17,7 @@ import numpy as np
 
 from workers.contract import wire
 from workers.contract.kinds import (
+    WIDTH,
     Antithetic,
     Collect,
     Collected,
@@ -104,6 +105,9 @@ def _collect(task: Task, spec: PolicySpec, requests: Sequence[Collect]) -> list[
     if first.log_std.shape != (info.act_dim,):
         raise ValueError(f"{task.task_id} needs {info.act_dim} log_std entries")
     check_states(task, [r.start.physics for r in requests if r.start.started])
+    width = WIDTH if isinstance(task.env, Imitation) else 0
+    if any(r.start.started and r.start.tracking.shape != (width,) for r in requests):
+        raise ValueError(f"{task.task_id} needs a started slot's tracking sums to be {width} numbers")
     arrays = unflatten(spec, info.obs_dim, info.act_dim, first.params)
     policy = NumpyPolicy(arrays, first.obs_mean, first.obs_std, obs_clip=first.obs_clip)
     return [run_slot(task, policy, r.log_std, r.start, r.slot, r.frames, r.reset_seed, r.noise_seed) for r in requests]

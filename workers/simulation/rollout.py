@@ -7,8 +7,8 @@ from typing import Protocol
 
 import numpy as np
 
-from workers.contract.kinds import Evaluated, Recorded
-from workers.simulation.motion.imitate import Imitation
+from workers.contract.kinds import WIDTH, Evaluated, Recorded
+from workers.simulation.motion.imitate import Imitation, episode_row
 from workers.simulation.tasks import Task
 
 
@@ -28,53 +28,64 @@ class Actor(Protocol):
 
 def run_episode(
     task: Task, policy: Actor, seed: int, obs_buffer: np.ndarray, on_frame: Callable[[int], None] | None = None
-) -> tuple[float, int]:
-    """One episode from `reset(seed=seed)` to termination, truncation or the time limit.
+) -> tuple[float, int, np.ndarray]:
+    """One episode from `reset(seed=seed)` to termination, truncation or the time limit: its return,
+    length and, on a tracking task, its tracking row (empty on others).
 
     Observations the policy saw are written to `obs_buffer` rows [0, length); `on_frame(i)` is
     called after the reset (i = 0) and after each step i.
     """
+    imitation = task.env if isinstance(task.env, Imitation) else None
     obs, _ = task.env.reset(seed=int(seed), options=policy.reset_options)
     total, max_steps = 0.0, min(task.info.max_episode_steps, policy.horizon or task.info.max_episode_steps)
+    sums = np.zeros(0 if imitation is None else WIDTH)
     if on_frame is not None:
         on_frame(0)
+    length = max_steps
     for t in range(max_steps):
         obs_buffer[t] = obs
         obs, reward, terminated, truncated, _ = task.step(policy(obs))
         total += float(reward)
+        if imitation is not None:
+            sums += imitation.tracking
         if on_frame is not None:
             on_frame(t + 1)
         if terminated or truncated:  # truncated: a clip that does not loop has ended
-            return total, t + 1
-    return total, max_steps
+            length = t + 1
+            break
+    return total, length, sums if imitation is None else episode_row(sums, length)
 
 
 def record_episode(task: Task, policy: Actor, seed: int) -> Recorded:
     """One episode's poses per frame from the reset on, and on a tracking task the reference's and
-    the tracking errors."""
+    the tracking rows."""
     env = task.env
     tracked = isinstance(env, Imitation)
     frames, bodies = task.info.max_episode_steps + 1, env.model.nbody
     xpos, xquat = np.empty((frames, bodies, 3)), np.empty((frames, bodies, 4))
     ghost = (frames, bodies) if tracked else (0, 0)
-    ghost_xpos, ghost_xquat, errors = np.empty((*ghost, 3)), np.empty((*ghost, 4)), np.empty((ghost[0], 3))
+    ghost_xpos, ghost_xquat, tracking = np.empty((*ghost, 3)), np.empty((*ghost, 4)), np.empty((ghost[0], WIDTH))
+    start_time = 0.0
 
     def frame(i: int) -> None:
+        nonlocal start_time
         xpos[i], xquat[i] = env.data.xpos, env.data.xquat
+        if i == 0:
+            start_time = float(env.data.time)
         if isinstance(env, Imitation):
-            ghost_xpos[i], ghost_xquat[i] = env.ghost.xpos, env.ghost.xquat
-            errors[i] = env.errors
+            ghost_xpos[i], ghost_xquat[i], tracking[i] = env.ghost.xpos, env.ghost.xquat, env.tracking
 
-    total, length = run_episode(task, policy, seed, np.empty((frames, task.info.obs_dim)), frame)
+    total, length, _ = run_episode(task, policy, seed, np.empty((frames, task.info.obs_dim)), frame)
     kept = slice(0, length + 1 if tracked else 0)
     return Recorded(
         episode_return=float(total),
         frame_dt=task.info.frame_dt,
+        start_time=start_time,
         xpos=xpos[: length + 1],
         xquat=xquat[: length + 1],
         ghost_xpos=ghost_xpos[kept],
         ghost_xquat=ghost_xquat[kept],
-        errors=errors[kept],
+        tracking=tracking[kept],
     )
 
 
@@ -84,12 +95,19 @@ def evaluate(task: Task, policy: Actor, seeds: np.ndarray) -> Evaluated:
     returns = np.zeros(len(seeds))
     lengths = np.zeros(len(seeds), dtype=np.int64)
     observations = np.empty((len(seeds) * max_steps, obs_dim))
+    rows = []
     used = 0
     for i, seed in enumerate(seeds):
-        returns[i], lengths[i] = run_episode(task, policy, seed, observations[used:])
+        returns[i], lengths[i], row = run_episode(task, policy, seed, observations[used:])
+        rows.append(row)
         used += lengths[i]
     seen = observations[:used]
     mean = seen.mean(axis=0)
     return Evaluated(
-        returns=returns, lengths=lengths, obs_count=int(used), obs_mean=mean, obs_m2=((seen - mean) ** 2).sum(axis=0)
+        returns=returns,
+        lengths=lengths,
+        obs_count=int(used),
+        obs_mean=mean,
+        obs_m2=((seen - mean) ** 2).sum(axis=0),
+        tracking=np.array(rows).reshape(-1, WIDTH),  # (0, WIDTH) off tracking tasks, whose rows are empty
     )

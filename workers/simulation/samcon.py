@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from workers.contract.kinds import Simulate, Simulated
+from workers.contract.kinds import WIDTH, Simulate, Simulated
 from workers.simulation.collect import STATE_SPEC, state_size
 from workers.simulation.motion.control import FROM_CLIP_START
 from workers.simulation.motion.imitate import Imitation
@@ -23,13 +23,13 @@ def simulate_window(env: Imitation, task: Task, request: Simulate) -> Simulated:
         mujoco.mj_getState(env.model, env.data, start, STATE_SPEC)
     actions = np.clip(request.sample(), info.act_low, info.act_high)
     window = len(actions)
-    errors = np.zeros((window, 3))
+    tracking = np.zeros((window, WIDTH))
     cost = reward = 0.0
     ended = False
     steps = window
     for k in range(window):
         _, r, terminated, truncated, _ = task.step(actions[k])
-        cost, reward, errors[k] = cost + 1.0 - r, reward + r, env.errors
+        cost, reward, tracking[k] = cost + 1.0 - r, reward + r, env.tracking
         if terminated:  # a fall costs the window's remaining steps in full
             ended, cost, steps = True, cost + window - k - 1, k + 1
             break
@@ -38,7 +38,8 @@ def simulate_window(env: Imitation, task: Task, request: Simulate) -> Simulated:
             break
     end = np.empty(state_size(task))
     mujoco.mj_getState(env.model, env.data, end, STATE_SPEC)
-    if not (np.isfinite(end).all() and np.isfinite(errors).all()):  # failed physics: a fall where it started
-        end, errors, ended, cost, reward = start, np.zeros((window, 3)), True, float(window), 0.0
-        steps = window
-    return Simulated(actions=actions[:steps], cost=cost, reward=reward, errors=errors[:steps], ended=ended, end=end)
+    if not np.isfinite(end).all():  # failed physics: a fall where it started, every step failed
+        end, ended, cost, reward, steps = start, True, float(window), 0.0, window
+        tracking = np.zeros((window, WIDTH))
+        tracking[:, -1] = 1.0
+    return Simulated(actions=actions[:steps], cost=cost, reward=reward, tracking=tracking[:steps], ended=ended, end=end)

@@ -8,6 +8,23 @@ tracking errors compare the two.
 Actions are offsets to PD targets: the targets are the reference pose at the end of the control
 step (a rotation vector per ball joint, an angle per hinge) plus the action, so a zero action
 tracks the clip with PD control alone.
+
+After every step (and the reset) `tracking` holds that step's row of TRACKING_COLUMNS
+(workers/contract/motion.py), character (data) against reference (ghost), bodies being every body
+of the model but the world:
+- root_error (m): the distance between the roots' positions;
+- root_rotation_error (rad): the angle of the rotation between the roots' orientations;
+- body_error (m): the mean over bodies of the distance between the body's position relative to its
+  own character's root, character's and reference's (world axes, not turned by the root): a root
+  off by some offset with the pose right is 0 here, and that offset in root_error;
+- body_rotation_error (rad): the mean over bodies of the angle between their world orientations;
+- joint_velocity_error (rad/s): the mean over the mapped joints' degrees of freedom (three per ball
+  joint, MuJoCo's angular velocity in the joint's frame; one per hinge) of the absolute difference;
+- the reward's five terms, each exp(-scale * its error) as `reward()` weighs them;
+- failed: 1.0 when the mean over bodies of the distance between their world positions exceeds
+  FAILURE_DISTANCE_M (ProtoMotions' rule; world positions, so that a character whose root drifts
+  off the clip fails however well it holds the pose), else 0.0.
+A step whose physics failed (non-finite state) repeats the last step's errors and terms, failed.
 """
 
 from __future__ import annotations
@@ -17,13 +34,14 @@ import math
 import mujoco
 import numpy as np
 
-from workers.contract.motion import ImitateOptions, ImitateSpec
+from workers.contract.motion import TRACKING_COLUMNS, ImitateOptions, ImitateSpec
 from workers.simulation.motion import rotations
 from workers.simulation.motion.character import JOINT_WEIGHTS, ROOT_WEIGHT, Character, build
 from workers.simulation.motion.clip import BALLS, HINGES, Clip, Pose, parse
 
 ACTION_BOUND = 1.0  # radians of offset per target component
 NO_EARLY_TERMINATION = ("crawl", "roll", "getup_faceup", "getup_facedown")
+FAILURE_DISTANCE_M = 0.5  # ProtoMotions' threshold on the mean body position error
 
 
 class Imitation:
@@ -63,7 +81,7 @@ class Imitation:
         self._not_root = self._bodies != character.root_body
         self.act_dim = model.nu
         self.obs_dim = len(self.observation())
-        self.errors = np.zeros(3)  # the last step's joint-angle (rad), root (m) and end-effector (m) errors
+        self.tracking = np.zeros(len(TRACKING_COLUMNS))  # the last step's (see the module's docstring)
 
     # -- the reference ----------------------------------------------------------------------------
 
@@ -136,8 +154,11 @@ class Imitation:
         mujoco.mj_step(self.model, data, nstep=self.substeps)
         self._kinematics(data)
         self.set_reference(self.ghost, end, pose)
+        last = self.tracking
         reward = self.reward()
         finite = bool(np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all())
+        if not finite:  # nothing measured is: the last step's numbers, failed
+            self.tracking = np.concatenate([last[:-1], [1.0]])
         terminated = not finite or (self.early_termination and self.fallen())
         truncated = not self.clip.loop and data.time + self.dt > self.clip.duration + 1e-9
         return self.observation(), reward if finite else 0.0, terminated, truncated and not terminated, {}
@@ -234,12 +255,36 @@ class Imitation:
             (w.root_weight, w.root_scale, root_err),
             (w.com_weight, w.com_scale, com_err),
         )
+        values = [math.exp(-scale * err) for _, scale, err in terms]
         total = sum(weight for weight, _, _ in terms)
-        angles = np.concatenate([quat_angles[1:], np.abs(hinge_err)])
-        self.errors = np.array([angles.mean() if len(angles) else 0.0, root_dist, ee_dist.mean() if len(ee) else 0.0])
+        self.tracking = self._measure(root_dist, root_angle, dv, values)
         if total == 0:
             return 0.0
-        return float(sum(weight * math.exp(-scale * err) for weight, scale, err in terms) / total)
+        return float(sum(weight * value for (weight, _, _), value in zip(terms, values)) / total)
+
+    def _measure(self, root_dist: float, root_angle: float, dv: np.ndarray, terms: list[float]) -> np.ndarray:
+        """This step's row of TRACKING_COLUMNS, from what the reward computed of it."""
+        sim, ref, bodies, root = self.data, self.ghost, self._bodies, self.character.root_body
+        relative = (sim.xpos[bodies] - sim.xpos[root]) - (ref.xpos[bodies] - ref.xpos[root])
+        body_rotation = rotations.angle_between(sim.xquat[bodies], ref.xquat[bodies])
+        joint_dv = np.concatenate([dv[self._ball_dofs].ravel(), dv[self._hinge_dofs]])
+        world = np.linalg.norm(sim.xpos[bodies] - ref.xpos[bodies], axis=1).mean()
+        errors = [
+            root_dist,
+            root_angle,
+            np.linalg.norm(relative, axis=1).mean(),
+            body_rotation.mean(),
+            np.abs(joint_dv).mean() if len(joint_dv) else 0.0,
+        ]
+        return np.array([*errors, *terms, float(world > FAILURE_DISTANCE_M)])
+
+
+def episode_row(sums: np.ndarray, steps: int) -> np.ndarray:
+    """An episode's row of TRACKING_COLUMNS from the sums of its steps' rows: each error and term
+    its mean over the steps, failed 1.0 when any step failed."""
+    row = sums / steps
+    row[-1] = float(sums[-1] > 0)
+    return row
 
 
 def from_spec(spec: ImitateSpec) -> Imitation:

@@ -1,0 +1,21 @@
+"""What a trial's metrics rows report of a tracking task: the means of its tracking rows."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workers.contract.motion import TRACKING_COLUMNS, TRACKING_METRICS
+
+
+def tracking_means(rows: np.ndarray, tracked: bool) -> dict[str, float | None] | None:
+    """Of tracking rows (episodes; samcon's: steps) of TRACKING_COLUMNS, each error's and reward
+    term's mean and `success`, the share of rows that did not fail, in TRACKING_METRICS' order.
+    None on a task that is not a tracking one (its rows gain no keys); all None on one where no row
+    came (an iteration in which no episode ended)."""
+    if not tracked:
+        return None
+    if not len(rows):
+        return dict.fromkeys(TRACKING_METRICS)
+    means = dict(zip(TRACKING_COLUMNS, rows.mean(axis=0).tolist()))
+    means["success"] = 1.0 - means.pop("failed")
+    return {name: means[name] for name in TRACKING_METRICS}
