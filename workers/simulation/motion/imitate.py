@@ -67,6 +67,7 @@ class Imitation:
         self._angle_qpos = np.array([adr[n] for n in hinge_names], dtype=np.int64)
         self._ball_dofs = np.array([np.arange(dof[n], dof[n] + 3) for n in ball_names]).reshape(-1, 3)
         self._hinge_dofs = np.array([dof[n] for n in hinge_names], dtype=np.int64)
+        self._joint_dofs = np.concatenate([self._ball_dofs.ravel(), self._hinge_dofs])
         self._ball_ctrl = np.array([np.arange(ctrl[n], ctrl[n] + 3) for n in ball_names]).reshape(-1, 3)
         self._hinge_ctrl = np.array([ctrl[n] for n in hinge_names], dtype=np.int64)
         self._ball_w = np.array([JOINT_WEIGHTS[n] for n in ball_names])
@@ -264,19 +265,19 @@ class Imitation:
 
     def _measure(self, root_dist: float, root_angle: float, dv: np.ndarray, terms: list[float]) -> np.ndarray:
         """This step's row of TRACKING_COLUMNS, from what the reward computed of it."""
-        sim, ref, bodies, root = self.data, self.ghost, self._bodies, self.character.root_body
-        relative = (sim.xpos[bodies] - sim.xpos[root]) - (ref.xpos[bodies] - ref.xpos[root])
-        body_rotation = rotations.angle_between(sim.xquat[bodies], ref.xquat[bodies])
-        joint_dv = np.concatenate([dv[self._ball_dofs].ravel(), dv[self._hinge_dofs]])
-        world = np.linalg.norm(sim.xpos[bodies] - ref.xpos[bodies], axis=1).mean()
+        sim, ref, root = self.data, self.ghost, self.character.root_body
+        world = sim.xpos[1:] - ref.xpos[1:]  # every body but the world's
+        relative = world - world[root - 1]
+        joint_dv = dv[self._joint_dofs]
         errors = [
             root_dist,
             root_angle,
-            np.linalg.norm(relative, axis=1).mean(),
-            body_rotation.mean(),
+            np.sqrt(np.einsum("ij,ij->i", relative, relative)).mean(),
+            rotations.angle_between(sim.xquat[1:], ref.xquat[1:]).mean(),
             np.abs(joint_dv).mean() if len(joint_dv) else 0.0,
         ]
-        return np.array([*errors, *terms, float(world > FAILURE_DISTANCE_M)])
+        failed = np.sqrt(np.einsum("ij,ij->i", world, world)).mean() > FAILURE_DISTANCE_M
+        return np.array([*errors, *terms, float(failed)])
 
 
 def episode_row(sums: np.ndarray, steps: int) -> np.ndarray:
