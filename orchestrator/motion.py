@@ -142,7 +142,9 @@ def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
     try:
         config = yaml.safe_load(config_path.read_text())
         with np.load(path, allow_pickle=False) as arrays:
-            offsets, errors = np.asarray(arrays["offsets"], dtype=np.float64), arrays["errors"]
+            # a row per step reconstructed: `tracking`, or `errors` in trials of earlier releases
+            done = arrays["tracking"] if "tracking" in arrays else arrays["errors"]
+            offsets = np.asarray(arrays["offsets"], dtype=np.float64)
     except (OSError, ValueError, KeyError, yaml.YAMLError) as exc:
         raise UserError(f"policy.a_hat: {folder} is not a samcon trial's folder: {exc}") from None
     clip = config.get("task", {}).get("imitate") if isinstance(config, dict) else None
@@ -151,6 +153,6 @@ def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
     act_dim = task_info(task).act_dim
     if offsets.ndim != 2 or offsets.shape[1] != act_dim or not np.isfinite(offsets).all():
         raise UserError(f"{path}: offsets of shape {offsets.shape}, expected (steps, {act_dim}), finite")
-    if len(errors) != len(offsets):
-        raise UserError(f"{path}: samcon reconstructed {len(errors)} of its {len(offsets)} steps; let it finish")
+    if len(done) != len(offsets):
+        raise UserError(f"{path}: samcon reconstructed {len(done)} of its {len(offsets)} steps; let it finish")
     return policy.model_copy(update={"offsets": tuple(map(tuple, offsets.tolist()))})

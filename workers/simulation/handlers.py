@@ -17,6 +17,7 @@ import numpy as np
 
 from workers.contract import wire
 from workers.contract.kinds import (
+    WIDTH,
     Antithetic,
     Collect,
     Collected,
@@ -107,6 +108,9 @@ def _collect(task: Task, spec: PolicySpec, requests: Sequence[Collect]) -> list[
     if first.log_std.shape != (info.act_dim,):
         raise ValueError(f"{task.task_id} needs {info.act_dim} log_std entries")
     check_states(task, [r.start.physics for r in requests if r.start.started])
+    width = WIDTH if task.reference is not None else 0
+    if any(r.start.started and r.start.tracking.shape != (width,) for r in requests):
+        raise ValueError(f"{task.task_id} needs a started slot's tracking sums to be {width} numbers")
     policy = actor(task, spec, first.params, first.obs_mean, first.obs_std, first.obs_clip, bounded=False)
     return [run_slot(task, policy, r.log_std, r.start, r.slot, r.frames, r.reset_seed, r.noise_seed) for r in requests]
 
