@@ -49,7 +49,6 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 import algorithms
 from algorithms.common.interface import Policy
@@ -60,8 +59,7 @@ from orchestrator.rundir import write_atomic
 from orchestrator.trials import Trial
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
-from workers.contract.motion import REWARD_TERMS, TRACKING_ERRORS, ImitateSpec
-from workers.simulation.motion.imitate import Imitation
+from workers.contract.motion import REWARD_TERMS, TRACKING_ERRORS
 from workers.simulation.tasks import Task
 
 # One application per recording: a viewer keeps one blueprint per application, and the curves'
@@ -155,11 +153,11 @@ class Dashboard:
         self._configs: dict[str, list[Trial]] = {}
         # Per configuration: iteration -> {trial id: (best, mean)}, until every seed has it.
         self._pending: dict[str, dict[int, dict[str, tuple[float, float]]]] = {}
-        self._models = {task: Task(task).env for task in {t.spec.task for t in trials}}
+        self._tasks = {task: Task(task) for task in {t.spec.task for t in trials}}
         self._motions: dict[str, int] = {}  # motion job id -> the iteration it shows
         self.curves.send_blueprint(_curves_blueprint(any(_tracking(t) for t in trials)))
         first = trials[0]
-        track = root_path(self._models[first.spec.task], f"motion/{first.spec.id}")
+        track = root_path(self._tasks[first.spec.task], f"motion/{first.spec.id}")
         shown = max(len(trials), expected or 0)
         self.motion.send_blueprint(motion_blueprint(track, shown, any(_tracking(t) for t in trials)))
         for trial in trials:
@@ -172,7 +170,7 @@ class Dashboard:
         self._style(trial)
         root = f"motion/{trial.spec.id}"
         self.motion.log(root, rr.Transform3D(translation=[0.0, TRIAL_SPACING_M * trial.index, 0.0]), static=True)
-        scene.log_scene(self.motion, root, self._models[trial.spec.task].model, _tracking(trial))
+        scene.log_scene(self.motion, root, self._tasks[trial.spec.task].env.model, _tracking(trial))
 
     def _stream(self, name: str, recording_id: str, sinks: list) -> rr.RecordingStream:
         stream = rr.RecordingStream(
@@ -265,7 +263,7 @@ class Dashboard:
         self.motion.set_time("iteration", sequence=iteration)
         text = f"{trial.spec.id} iteration {iteration}: return {motion.episode_return:.1f} from {start:.2f} s"
         self.motion.log("motion/log", rr.TextLog(text))
-        model = self._models[trial.spec.task].model
+        model = self._tasks[trial.spec.task].env.model
         root = f"motion/{trial.spec.id}"
         scene.log_recorded(self.motion, root, model, motion, f"{root}/errors/i{iteration}", iteration)
 
@@ -312,8 +310,8 @@ class Dashboard:
             stream.disconnect()
         for name in RECORDINGS:
             _compact(self.folder / f"{name}-{self.part}.rrd")
-        for env in self._models.values():
-            env.close()
+        for task in self._tasks.values():
+            task.env.close()
 
 
 def _compact(path: Path) -> None:
@@ -355,7 +353,7 @@ def _num(value: float | None) -> float:
 
 
 def _tracking(trial: Trial) -> bool:
-    return isinstance(trial.spec.task, ImitateSpec)
+    return trial.info.tracked
 
 
 def _curves_blueprint(tracking: bool) -> rrb.Blueprint:
@@ -377,10 +375,9 @@ def _curves_blueprint(tracking: bool) -> rrb.Blueprint:
     )
 
 
-def root_path(env: MujocoEnv | Imitation, root: str) -> str:
-    """The entity of a task's root body under `root`: a tracking task's character's, a gymnasium
-    model's first body."""
-    return scene.body_paths(env.model, root)[env.character.root_body if isinstance(env, Imitation) else 1]
+def root_path(task: Task, root: str) -> str:
+    """The entity of the body a view of `task` follows, under `root`."""
+    return scene.body_paths(task.env.model, root)[task.info.root_body]
 
 
 def motion_blueprint(track: str, trials: int = 1, tracking: bool = False) -> rrb.Blueprint:

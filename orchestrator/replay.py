@@ -24,7 +24,6 @@ from workers.contract.kinds import Record, Recorded
 from workers.contract.motion import ImitateSpec
 from workers.contract.policies import layout
 from workers.simulation.handlers import JobRunner
-from workers.simulation.motion.imitate import Imitation
 from workers.simulation.tasks import Task, task_info
 
 
@@ -94,8 +93,8 @@ def record(trial_id: str, config: TrialConfig, job: wire.Job, rec: rr.RecordingS
     assert isinstance(recorded, Recorded)
     task = Task(job.task)
     root = f"motion/{trial_id}"
-    tracking = isinstance(job.task, ImitateSpec)
-    rec.send_blueprint(motion_blueprint(root_path(task.env, root), tracking=tracking))
+    tracking = task.info.tracked
+    rec.send_blueprint(motion_blueprint(root_path(task, root), tracking=tracking))
     scene.log_scene(rec, root, task.env.model, tracking)
     scene.log_recorded(rec, root, task.env.model, recorded, f"{root}/errors", None)
     task.env.close()
@@ -105,8 +104,9 @@ def record(trial_id: str, config: TrialConfig, job: wire.Job, rec: rr.RecordingS
 def record_clip(task: ImitateSpec, rec: rr.RecordingStream, cycles: int = 3) -> int:
     """Play a clip kinematically on its character (`cycles` times when it loops) and log its scene
     and motion to `rec`, at the clip's times; returns the number of frames."""
-    env = Task(task).env
-    assert isinstance(env, Imitation)
+    played = Task(task)
+    env = played.reference
+    assert env is not None
     duration = env.clip.duration * (cycles if env.clip.loop else 1)
     times = np.arange(0.0, duration + 1e-9, env.dt)
     xpos, xquat = np.empty((len(times), env.model.nbody, 3)), np.empty((len(times), env.model.nbody, 4))
@@ -114,7 +114,7 @@ def record_clip(task: ImitateSpec, rec: rr.RecordingStream, cycles: int = 3) -> 
         env.set_reference(env.data, float(t))
         xpos[i], xquat[i] = env.data.xpos, env.data.xquat
     root = "motion/clip"
-    rec.send_blueprint(motion_blueprint(root_path(env, root)))
+    rec.send_blueprint(motion_blueprint(root_path(played, root)))
     scene.log_geometry(rec, root, env.model)
     scene.log_motion(rec, root, env.model, times, xpos, xquat)
     return len(times)

@@ -37,9 +37,10 @@ from orchestrator.sweep_schema import (
     TrialConfig,
     VerifySpec,
 )
-from workers.contract.motion import TRACKING_METRICS, ImitateSpec
+from workers.contract.motion import TRACKING_METRICS
 from workers.contract.policies import TYPES, PolicySpec
 from workers.contract.tasks import TaskSpec
+from workers.simulation.tasks import task_info
 
 
 @dataclass(frozen=True)
@@ -278,7 +279,7 @@ def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
     kind, taken = config.policy.type, algorithms.get(config.algorithm).policies or tuple(TYPES)
     if kind not in taken:
         raise UserError(f"policy.type: {config.algorithm} takes {', '.join(taken)} policies, not {kind}")
-    if TYPES[kind].needs_reference and not isinstance(task, ImitateSpec):
+    if TYPES[kind].needs_reference and not task_info(task).tracked:
         raise UserError(f"policy.type: a {kind} policy needs a tracking task (task: {{imitate: ...}})")
     return motion.resolve_policy(config.policy, task)
 

@@ -39,6 +39,8 @@ class TaskInfo:
     act_high: np.ndarray
     max_episode_steps: int
     frame_dt: float  # simulated seconds per env step
+    tracked: bool  # a tracking task: it has a reference, and its results carry tracking rows
+    root_body: int  # the body a view follows (a tracking task's character's root; else the first body)
 
 
 class Task:
@@ -67,6 +69,8 @@ class Task:
                 act_high=np.full(env.act_dim, imitate.ACTION_BOUND),
                 max_episode_steps=env.max_episode_steps,
                 frame_dt=env.dt,
+                tracked=True,
+                root_body=env.character.root_body,
             )
             return
         if spec not in task_ids():
@@ -85,6 +89,8 @@ class Task:
             act_high=np.asarray(box.high, dtype=np.float64),
             max_episode_steps=int(wrapped.spec.max_episode_steps),
             frame_dt=float(self.env.dt),
+            tracked=False,
+            root_body=1,
         )
 
 
