@@ -242,8 +242,10 @@ def test_tracking_rows_round_trip_and_malformed_ones_are_rejected():
     from orchestrator.motion import ImitateConfig, resolve
     from tests.test_collect import collect_job
     from workers.contract.kinds import WIDTH, Record
+    from workers.contract.motion import REWARD_TERMS, TRACKING_ERRORS
     from workers.simulation.handlers import JobRunner
 
+    terms = slice(len(TRACKING_ERRORS), len(TRACKING_ERRORS) + len(REWARD_TERMS))
     walk = resolve(ImitateConfig(imitate="walk", episode_seconds=0.5))  # 15 steps
     normalizer = {"obs_mean": np.zeros(225), "obs_std": np.ones(225)}
     params = np.zeros(225 * 28 + 28)
@@ -265,7 +267,7 @@ def test_tracking_rows_round_trip_and_malformed_ones_are_rejected():
         assert_same(wire.decode(wire.encode(reply), wire.Reply, job.kind), reply)
         [result] = reply.results
         good = result.tracking
-        assert good.shape == (rows, WIDTH) and (good[:, 5:10] > 0).all(), good
+        assert good.shape == (rows, WIDTH) and (good[:, terms] > 0).all(), good
         bad = {
             "a row missing": good[:-1],
             "another width": good[:, :-1],

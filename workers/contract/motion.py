@@ -13,11 +13,19 @@ MAX_XML_CHARS = 200_000
 FROM_CLIP_START = {"time": 0.0}  # reset options that start a tracking task's episode at the clip's start
 
 # What a tracking task measures at every step, the columns of its tracking rows in this order: the
-# tracking errors as MimicKit reports them, the reward's terms (each exp(-scale * error), the
+# tracking errors as MimicKit reports them and the end-effector error as DeepMimic's reward measures
+# it, the reward's terms (each exp(-scale * error), the
 # `Reward` below), and whether the step failed ProtoMotions' rule (1.0) or not (0.0). Every result
 # that runs episodes on a tracking task carries such rows (workers/contract/kinds.py);
 # workers/simulation/motion/imitate.py says how each is measured.
-TRACKING_ERRORS = ("root_error", "root_rotation_error", "body_error", "body_rotation_error", "joint_velocity_error")
+TRACKING_ERRORS = (
+    "root_error",
+    "root_rotation_error",
+    "body_error",
+    "body_rotation_error",
+    "joint_velocity_error",
+    "end_effector_error",
+)
 REWARD_TERMS = ("pose_reward", "velocity_reward", "end_effector_reward", "root_reward", "com_reward")
 TRACKING_COLUMNS = (*TRACKING_ERRORS, *REWARD_TERMS, "failed")
 # What a trial's metrics rows add on a tracking task: each error's and term's mean, and `success`,
@@ -27,7 +35,7 @@ TRACKING_METRICS = (*TRACKING_ERRORS, "success", *REWARD_TERMS)
 
 class Reward(BaseModel):
     """DeepMimic's tracking reward: sum over terms of weight * exp(-scale * error), divided by the
-    sum of the weights (values from its published code, as pybullet's port has them)."""
+    sum of the weights (the values of its published code, cSceneImitate::CalcRewardImitate)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     pose_weight: float = Field(0.5, ge=0, description="joint rotations (per-joint weights as DeepMimic's)")
@@ -35,7 +43,9 @@ class Reward(BaseModel):
     velocity_weight: float = Field(0.05, ge=0, description="joint angular velocities")
     velocity_scale: float = Field(0.1, ge=0, description="scale of the squared velocity error")
     end_effector_weight: float = Field(0.15, ge=0, description="hand and foot positions")
-    end_effector_scale: float = Field(40.0, ge=0, description="scale of the mean squared position error (m^2)")
+    end_effector_scale: float = Field(
+        10.0, ge=0, description="scale of the sum over end effectors of their squared position errors (m^2)"
+    )
     root_weight: float = Field(0.2, ge=0, description="root position, rotation and velocities")
     root_scale: float = Field(5.0, ge=0, description="scale of the root error")
     com_weight: float = Field(0.1, ge=0, description="centre-of-mass velocity")

@@ -26,13 +26,17 @@ GAINS = {
     "left_shoulder": 400.0, "left_elbow": 300.0,
 }  # fmt: skip
 
-# DeepMimic's pose and velocity weights per joint (its root has 0.20833; the fixed wrists 0).
-JOINT_WEIGHTS = {
-    "chest": 0.10416, "neck": 0.0625, "right_hip": 0.10416, "right_knee": 0.0625, "right_ankle": 0.041667,
-    "right_shoulder": 0.0625, "right_elbow": 0.0416, "left_hip": 0.10416, "left_knee": 0.0625,
-    "left_ankle": 0.0416, "left_shoulder": 0.0625, "left_elbow": 0.0416,
+# DeepMimic's pose and velocity weights per joint: the DiffWeight of each joint of its humanoid3d
+# character (data/characters/humanoid3d.txt; the fixed wrists' are 0) over their sum, 4.8, as
+# cSceneImitate::CalcJointWeights normalizes them.
+_DIFF_WEIGHTS = {
+    "root": 1.0, "chest": 0.5, "neck": 0.3, "right_hip": 0.5, "right_knee": 0.3, "right_ankle": 0.2,
+    "right_shoulder": 0.3, "right_elbow": 0.2, "left_hip": 0.5, "left_knee": 0.3, "left_ankle": 0.2,
+    "left_shoulder": 0.3, "left_elbow": 0.2,
 }  # fmt: skip
-ROOT_WEIGHT = 0.20833
+_DIFF_TOTAL = sum(_DIFF_WEIGHTS.values())
+JOINT_WEIGHTS = {name: weight / _DIFF_TOTAL for name, weight in _DIFF_WEIGHTS.items() if name != "root"}
+ROOT_WEIGHT = _DIFF_WEIGHTS["root"] / _DIFF_TOTAL
 
 HUMANOID_END_EFFECTORS = ("right_foot", "right_hand", "left_foot", "left_hand")
 

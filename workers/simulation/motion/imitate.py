@@ -20,6 +20,9 @@ of the model but the world:
 - body_rotation_error (rad): the mean over bodies of the angle between their world orientations;
 - joint_velocity_error (rad/s): the mean over the mapped joints' degrees of freedom (three per ball
   joint, MuJoCo's angular velocity in the joint's frame; one per hinge) of the absolute difference;
+- end_effector_error (m): the mean over end effectors of the distance between their positions as
+  the reward's end-effector term compares them (relative to each character's own root, in its
+  heading frame): how well the limbs follow, wherever the root is;
 - the reward's five terms, each exp(-scale * its error) as `reward()` weighs them;
 - failed: 1.0 when the mean over bodies of the distance between their world positions exceeds
   FAILURE_DISTANCE_M (ProtoMotions' rule; world positions, so that a character whose root drifts
@@ -78,6 +81,8 @@ class Imitation:
         self._floor = np.zeros(model.ngeom, dtype=bool)
         self._floor[character.floor_geoms] = True
         self._forbidden[self._floor] = False
+        planes = [g for g in character.floor_geoms if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE]
+        self._ground = max((float(model.geom_pos[g, 2]) for g in planes), default=0.0)  # a flat floor's height
         self._bodies = np.arange(1, model.nbody)
         self._not_root = self._bodies != character.root_body
         self.act_dim = model.nu
@@ -111,7 +116,7 @@ class Imitation:
         data.qpos[self._angle_qpos] = pose.angles[self._clip_angles]
         data.qvel[:] = self._frame_qvel[pose.frame] if (self.clip.loop or t < self.clip.duration) else 0.0
         data.time = t
-        self._kinematics(data)
+        self.kinematics(data)
 
     def targets(self, pose: Pose) -> np.ndarray:
         """PD targets of a reference pose, in actuator order (0 for a model's own actuators)."""
@@ -120,7 +125,7 @@ class Imitation:
         ctrl[self._hinge_ctrl] = pose.angles[self._clip_angles]
         return ctrl
 
-    def _kinematics(self, data: mujoco.MjData) -> None:
+    def kinematics(self, data: mujoco.MjData) -> None:
         mujoco.mj_kinematics(self.model, data)
         mujoco.mj_comPos(self.model, data)
         mujoco.mj_comVel(self.model, data)
@@ -153,7 +158,7 @@ class Imitation:
         pose = self.clip.pose(end)
         data.ctrl[:] = self.targets(pose) + action
         mujoco.mj_step(self.model, data, nstep=self.substeps)
-        self._kinematics(data)
+        self.kinematics(data)
         self.set_reference(self.ghost, end, pose)
         last = self.tracking
         reward = self.reward()
@@ -236,25 +241,38 @@ class Imitation:
     # -- the reward ---------------------------------------------------------------------------------
 
     def reward(self) -> float:
-        """DeepMimic's tracking reward between the character (data) and the reference (ghost); 1
-        when they agree."""
+        """DeepMimic's tracking reward between the character (data) and the reference (ghost), term by
+        term as its published code computes it (cSceneImitate::CalcRewardImitate,
+        DeepMimicCore/scenes/SceneImitate.cpp); 1 when they agree:
+        - pose: the root's and each joint's weighted squared rotation angle (a hinge's squared angle);
+        - velocity: the root's world angular velocity's and each joint's weighted squared difference;
+        - end effector: the sum over end effectors of the squared distance between their positions
+          relative to their own character's root, with the height above the ground in place of the
+          vertical offset, each turned into its own character's heading frame (BuildOriginTrans), so
+          a character off the clip as a whole loses the root term only;
+        - root: squared position distance, + 0.1 x squared rotation angle, + 0.01 x squared linear
+          and 0.001 x squared world angular velocity differences;
+        - centre of mass: 0.1 x its velocity's squared difference.
+        MuJoCo gives the free joint's angular velocity in the body's frame; DeepMimic compares them
+        in the world's, as `cvel` holds them."""
         sim, ref, w = self.data, self.ghost, self.options.reward
+        root = self.character.root_body
         quat_angles = rotations.angle_between(sim.qpos[self._quat_qpos], ref.qpos[self._quat_qpos])
         hinge_err = sim.qpos[self._angle_qpos] - ref.qpos[self._angle_qpos]
         root_angle = quat_angles[0]
         pose_err = ROOT_WEIGHT * root_angle**2 + self._ball_w @ quat_angles[1:] ** 2 + self._hinge_w @ hinge_err**2
         dv = sim.qvel - ref.qvel
+        d_omega = sim.cvel[root, :3] - ref.cvel[root, :3]
         vel_err = (
-            ROOT_WEIGHT * dv[3:6] @ dv[3:6]
+            ROOT_WEIGHT * d_omega @ d_omega
             + self._ball_w @ (dv[self._ball_dofs] ** 2).sum(axis=1)
             + self._hinge_w @ dv[self._hinge_dofs] ** 2
         )
-        ee = self.character.end_effectors
-        ee_dist = np.linalg.norm(sim.xpos[ee] - ref.xpos[ee], axis=1)
-        ee_err = float(np.mean(ee_dist**2)) if len(ee) else 0.0
+        ee_offsets = self.end_effector_offsets(sim) - self.end_effector_offsets(ref)
+        ee_dist = np.sqrt(np.einsum("ij,ij->i", ee_offsets, ee_offsets))
+        ee_err = float(ee_dist @ ee_dist)
         root_dist = float(np.linalg.norm(sim.qpos[0:3] - ref.qpos[0:3]))
-        root_err = root_dist**2 + 0.1 * root_angle**2 + 0.01 * dv[0:3] @ dv[0:3] + 0.001 * dv[3:6] @ dv[3:6]
-        root = self.character.root_body
+        root_err = root_dist**2 + 0.1 * root_angle**2 + 0.01 * dv[0:3] @ dv[0:3] + 0.001 * d_omega @ d_omega
         dcom = sim.subtree_linvel[root] - ref.subtree_linvel[root]
         com_err = 0.1 * dcom @ dcom
         terms = (
@@ -266,12 +284,24 @@ class Imitation:
         )
         values = [math.exp(-scale * err) for _, scale, err in terms]
         total = sum(weight for weight, _, _ in terms)
-        self.tracking = self._measure(root_dist, root_angle, dv, values)
+        self.tracking = self._measure(root_dist, root_angle, dv, ee_dist, values)
         if total == 0:
             return 0.0
         return float(sum(weight * value for (weight, _, _), value in zip(terms, values)) / total)
 
-    def _measure(self, root_dist: float, root_angle: float, dv: np.ndarray, terms: list[float]) -> np.ndarray:
+    def end_effector_offsets(self, data: mujoco.MjData) -> np.ndarray:
+        """Each end effector's position relative to the root, its height above the ground in place of
+        the vertical offset, in the character's heading frame (DeepMimic's end-effector positions)."""
+        root, ee = self.character.root_body, self.character.end_effectors
+        offsets = data.xpos[ee] - data.xpos[root]
+        offsets[:, 2] = data.xpos[ee, 2] - self._ground
+        yaw = rotations.heading(data.xquat[root])
+        c, s = math.cos(yaw), math.sin(yaw)
+        return offsets @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def _measure(
+        self, root_dist: float, root_angle: float, dv: np.ndarray, ee_dist: np.ndarray, terms: list[float]
+    ) -> np.ndarray:
         """This step's row of TRACKING_COLUMNS, from what the reward computed of it."""
         sim, ref, root = self.data, self.ghost, self.character.root_body
         world = sim.xpos[1:] - ref.xpos[1:]  # every body but the world's
@@ -283,6 +313,7 @@ class Imitation:
             np.sqrt(np.einsum("ij,ij->i", relative, relative)).mean(),
             rotations.angle_between(sim.xquat[1:], ref.xquat[1:]).mean(),
             np.abs(joint_dv).mean() if len(joint_dv) else 0.0,
+            ee_dist.mean() if len(ee_dist) else 0.0,
         ]
         failed = np.sqrt(np.einsum("ij,ij->i", world, world)).mean() > FAILURE_DISTANCE_M
         return np.array([*errors, *terms, float(failed)])
