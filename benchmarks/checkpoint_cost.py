@@ -68,7 +68,7 @@ def one_iteration(trial: Trial) -> tuple[float, dict]:
         seconds += time.perf_counter() - started
         assert ok, reply
         trial.take(job.job_id, wire.decode(reply, wire.Reply, job.kind))
-    return seconds, trial.finish_iteration()
+    return seconds, trial.finish_iteration()[0]
 
 
 def tell_without_rollouts(trial: Trial, iterations: int) -> None:

@@ -156,7 +156,7 @@ def record_episodes(task: Task, policy: NumpyPolicy) -> tuple[list[int], list[np
     seeds, actions, finals, total = [], [], [], 0
     while total < RAW_STEPS:
         recorder = _Recorder(policy)
-        _, length = run_episode(task, recorder, len(seeds), buffer)
+        _, length, _ = run_episode(task, recorder, len(seeds), buffer)
         seeds.append(len(seeds))
         actions.append(np.array(recorder.actions))
         finals.append(task.env.data.qpos.copy())
