@@ -28,7 +28,7 @@ from tests.test_collect import collect_job
 from tests.test_tracking_methods import WALK
 from workers.contract import environment, wire
 from workers.contract.environment import Environment, Probe
-from workers.contract.kinds import Evaluate, Perturb, Ping, Record, Simulate
+from workers.contract.kinds import Evaluate, Linearize, Perturb, Ping, Record, Simulate
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.simulation.environment import describe
@@ -72,6 +72,12 @@ def _messages() -> dict[str, tuple[bytes, object]]:
             requests=(Simulate(start=np.zeros(0), offsets=np.zeros((3, 28)), sigma=0.1, noise_seed=5),),
         ),
         "ping": wire.Job(job_id="t/i0/5", task="InvertedPendulum-v5", policy=linear, requests=(Ping(), Ping())),
+        "linearize": wire.Job(
+            job_id="t/i0/6",
+            task="InvertedPendulum-v5",
+            policy=linear,
+            requests=tuple(Linearize(start=np.zeros(0), action=np.full(1, a)) for a in (0.0, 1.0)),
+        ),
     }
     assert set(jobs) == set(wire.REQUESTS), "every request kind is fuzzed"  # a new kind joins here
     out: dict[str, tuple[bytes, object]] = {}

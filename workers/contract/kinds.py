@@ -354,6 +354,52 @@ class Simulate(Request):
         return None
 
 
+class Linearized(Result):
+    """The task's dynamics over one control step, linearized where the request says: a deviation dx
+    of the state and du of the action give dx' = A dx + B du one control step later, in MuJoCo's
+    tangent space of the state (position tangent, velocity, actuator activation: 2 nv + na), and
+    `end` is the integration state the unperturbed step ends in."""
+
+    A: Matrix
+    B: Matrix
+    end: Vector
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Linearized:
+        n = self.A.shape[0]
+        if self.A.shape != (n, n) or self.B.shape[0] != n:
+            raise ValueError(f"A must be square and B have its rows, got {self.A.shape} and {self.B.shape}")
+        if not all_finite(self.A, self.B, self.end):
+            raise ValueError("a linearization must be finite")
+        return self
+
+
+class Linearize(Request):
+    """Linearize one control step of the task from physics state `start` (empty: the model's
+    reference configuration at rest) with `action` held over its substeps, by MuJoCo's finite
+    differences (`mjd_transitionFD`, each substep, chained): what LQR and iLQR plan with."""
+
+    KIND: ClassVar[str] = "linearize"
+    RESULT: ClassVar[type[Result]] = Linearized
+    SHARED: ClassVar[tuple[str, ...]] = ("eps", "centered")
+    start: Vector
+    action: Vector
+    eps: float = Field(1e-6, gt=0, le=1e-2)  # the finite differences' step
+    centered: bool = False  # centred differences (twice the cost) instead of forward ones
+
+    @model_validator(mode="after")
+    def _finite(self) -> Linearize:
+        if not all_finite(self.start, self.action):
+            raise ValueError("the start state and the action must be finite")
+        return self
+
+    def answered_by(self, result: Result) -> str | None:
+        assert isinstance(result, Linearized)
+        if result.B.shape[1] != self.action.shape[0]:
+            return f"B has {result.B.shape[1]} columns for {self.action.shape[0]} actions"
+        return None
+
+
 class Pong(Result):
     """A ping's answer: nothing but the fact that it came back."""
 

@@ -23,6 +23,8 @@ from workers.contract.kinds import (
     Collected,
     Evaluate,
     Evaluated,
+    Linearize,
+    Linearized,
     Perturb,
     Ping,
     Pong,
@@ -35,6 +37,7 @@ from workers.contract.policies import PolicySpec, num_params, policy_type, unfla
 from workers.contract.policies.base import Acting, Actor
 from workers.contract.tasks import TaskSpec
 from workers.simulation.collect import run_slot, state_size
+from workers.simulation.linearize import linearize
 from workers.simulation.rollout import evaluate, record_episode
 from workers.simulation.samcon import simulate_window
 from workers.simulation.tasks import Task
@@ -145,6 +148,14 @@ def _perturb(task: Task, spec: PolicySpec, requests: Sequence[Perturb]) -> list[
         )
         out.append(Antithetic(plus=plus, minus=minus))
     return out
+
+
+@handles(Linearize)
+def _linearize(task: Task, spec: PolicySpec, requests: Sequence[Linearize]) -> list[Linearized]:
+    if any(r.action.shape != (task.info.act_dim,) for r in requests):
+        raise ValueError(f"{task.task_id} needs actions of {task.info.act_dim}")
+    check_states(task, [r.start for r in requests if len(r.start)])
+    return [linearize(task, r) for r in requests]
 
 
 @handles(Ping)

@@ -55,13 +55,14 @@ class Task:
     env: MujocoEnv | imitate.Imitation
     step: Step
     lean: bool
+    substeps: int  # physics steps per control step
     reference: imitate.Imitation | None = None
 
     def __init__(self, spec: TaskSpec):
         if isinstance(spec, ImitateSpec):
             self.task_id = spec.label
             self.env = self.reference = env = imitate.from_spec(spec)
-            self.step, self.lean = env.step, False
+            self.step, self.lean, self.substeps = env.step, False, env.substeps
             self.info = TaskInfo(
                 obs_dim=env.obs_dim,
                 act_dim=env.act_dim,
@@ -80,6 +81,7 @@ class Task:
         self.env = cast(MujocoEnv, wrapped.unwrapped)
         lean = lean_step(self.env)
         self.step, self.lean = lean or self.env.step, lean is not None
+        self.substeps = int(self.env.frame_skip)
         box = cast(gym.spaces.Box, self.env.action_space)
         assert wrapped.spec is not None and wrapped.spec.max_episode_steps is not None
         self.info = TaskInfo(
@@ -92,6 +94,12 @@ class Task:
             tracked=False,
             root_body=1,
         )
+
+
+    def controls(self, action: np.ndarray) -> np.ndarray:
+        """The actuator controls a step from the state now applies for `action` (a tracking task's:
+        the reference's PD targets plus the action)."""
+        return action if self.reference is None else self.reference.controls(action)
 
 
 @cache

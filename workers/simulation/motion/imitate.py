@@ -152,6 +152,10 @@ class Imitation:
         self.reward()  # for the start state's errors
         return self.observation(), {}
 
+    def controls(self, action: np.ndarray) -> np.ndarray:
+        """The PD targets the next step sets for `action`: the reference pose at its end, plus the action."""
+        return self.targets(self.clip.pose(self.data.time + self.dt)) + action
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         data = self.data
         end = data.time + self.dt
