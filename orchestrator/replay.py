@@ -18,6 +18,7 @@ from pydantic import ValidationError
 from orchestrator import motion, scene
 from orchestrator.dashboard import motion_blueprint, root_path
 from orchestrator.errors import UserError
+from orchestrator.sweep import resolved_policy
 from orchestrator.sweep_schema import TrialConfig
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
@@ -58,7 +59,7 @@ def motion_job(
     path = policy_file(run_dir, trial_id, iteration)
     config = trial_config(run_dir / "trials" / trial_id)
     task = motion.resolve(config.task)
-    policy = motion.resolve_policy(config.policy, task)
+    policy = resolved_policy(config.policy, task)
     info = task_info(task)
     try:
         with np.load(path, allow_pickle=False) as arrays:

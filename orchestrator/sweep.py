@@ -281,7 +281,16 @@ def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
         raise UserError(f"policy.type: {config.algorithm} takes {', '.join(taken)} policies, not {kind}")
     if TYPES[kind].needs_reference and not task_info(task).tracked:
         raise UserError(f"policy.type: a {kind} policy needs a tracking task (task: {{imitate: ...}})")
-    return motion.resolve_policy(config.policy, task)
+    return resolved_policy(config.policy, task)
+
+
+def resolved_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
+    """The policy as jobs carry it: completed from the task's state sizes where its type is laid
+    out by them, a feedback policy's a_hat read from its samcon trial."""
+    complete = TYPES[policy.type].complete
+    if complete is not None:
+        policy = complete(policy, task_info(task).state)
+    return motion.resolve_policy(policy, task)
 
 
 def _anchor(raw: dict, base: Path) -> None:

@@ -362,6 +362,7 @@ class Linearized(Result):
 
     A: Matrix
     B: Matrix
+    point: Vector  # the operating point's (qpos, qvel, act)
     end: Vector
 
     @model_validator(mode="after")
@@ -369,7 +370,7 @@ class Linearized(Result):
         n = self.A.shape[0]
         if self.A.shape != (n, n) or self.B.shape[0] != n:
             raise ValueError(f"A must be square and B have its rows, got {self.A.shape} and {self.B.shape}")
-        if not all_finite(self.A, self.B, self.end):
+        if not all_finite(self.A, self.B, self.point, self.end):
             raise ValueError("a linearization must be finite")
         return self
 

@@ -73,7 +73,7 @@ def actor(
         raise ValueError(f"a {spec.type} policy needs a tracking task, not {task.task_id}")
     arrays = unflatten(spec, info.obs_dim, info.act_dim, params)
     bounds = (info.act_low, info.act_high) if bounded else None
-    acting = Acting(obs_mean, obs_std, obs_clip or None, bounds, task.reference)
+    acting = Acting(obs_mean, obs_std, obs_clip or None, bounds, task.reference, task)
     try:
         return kind.actor(spec, arrays, acting)
     except ValueError as exc:

@@ -24,6 +24,7 @@ def linearize(task: Task, request: Linearize) -> Linearized:
     model, data = task.env.model, task.env.data
     start = request.start if len(request.start) else _at_rest(task)
     mujoco.mj_setState(model, data, start, STATE_SPEC)
+    point = np.concatenate([data.qpos, data.qvel, data.act])
     controls = task.controls(request.action)  # as the task's step sets them from this state
     nv, na = model.nv, model.na
     nominal = _step(task, start, controls, np.zeros(2 * nv + na))
@@ -38,7 +39,7 @@ def linearize(task: Task, request: Linearize) -> Linearized:
     n, nu, eps = 2 * nv + na, model.nu, request.eps
     A = np.column_stack([column(eps * e, np.zeros(nu)) for e in np.eye(n)])
     B = np.column_stack([column(np.zeros(n), eps * e) for e in np.eye(nu)])
-    return Linearized(A=A, B=B, end=end)
+    return Linearized(A=A, B=B, point=point, end=end)
 
 
 def _at_rest(task: Task) -> np.ndarray:

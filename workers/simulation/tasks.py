@@ -8,10 +8,12 @@ from functools import cache, lru_cache
 from typing import cast
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 from workers.contract.motion import ImitateSpec
+from workers.contract.policies.base import StateSize
 from workers.contract.tasks import TaskSpec
 from workers.simulation.lean import Step, lean_step
 from workers.simulation.motion import imitate
@@ -41,6 +43,7 @@ class TaskInfo:
     frame_dt: float  # simulated seconds per env step
     tracked: bool  # a tracking task: it has a reference, and its results carry tracking rows
     root_body: int  # the body a view follows (a tracking task's character's root; else the first body)
+    state: StateSize  # of its physics state
 
 
 class Task:
@@ -72,6 +75,7 @@ class Task:
                 frame_dt=env.dt,
                 tracked=True,
                 root_body=env.character.root_body,
+                state=StateSize(env.model.nq, env.model.nv, env.model.na),
             )
             return
         if spec not in task_ids():
@@ -93,8 +97,17 @@ class Task:
             frame_dt=float(self.env.dt),
             tracked=False,
             root_body=1,
+            state=StateSize(self.env.model.nq, self.env.model.nv, self.env.model.na),
         )
 
+
+    def deviation_from(self, point: np.ndarray) -> np.ndarray:
+        """The physics state now less `point` (qpos, qvel, act) in MuJoCo's tangent space."""
+        model, data = self.env.model, self.env.data
+        nq, nv = model.nq, model.nv
+        dq = np.empty(nv)
+        mujoco.mj_differentiatePos(model, dq, 1.0, point[:nq], data.qpos)
+        return np.concatenate([dq, data.qvel - point[nq : nq + nv], data.act - point[nq + nv :]])
 
     def controls(self, action: np.ndarray) -> np.ndarray:
         """The actuator controls a step from the state now applies for `action` (a tracking task's:

@@ -54,6 +54,22 @@ class Reference(Protocol):
         """The reduced state of the character less the reference's (feedback's 12 numbers)."""
 
 
+class Physics(Protocol):
+    """What a task offers the policies that act on its physics state rather than its observation."""
+
+    def deviation_from(self, point: np.ndarray) -> np.ndarray:
+        """The state now less `point` (qpos, qvel, act) in MuJoCo's tangent space (2 nv + na)."""
+
+
+@dataclass(frozen=True)
+class StateSize:
+    """The sizes of a task's physics state: what a policy on it is laid out by."""
+
+    nq: int
+    nv: int
+    na: int
+
+
 @dataclass(frozen=True)
 class Acting:
     """What an actor is built from besides its spec and parameter arrays."""
@@ -63,6 +79,7 @@ class Acting:
     obs_clip: float | None  # clip of normalized observations (None: none)
     bounds: tuple[np.ndarray, np.ndarray] | None  # the task's action bounds; None: the raw mean (PPO samples around it)
     reference: Reference | None  # the tracking task's, on a tracking task
+    physics: Physics  # the task's physics state
 
 
 @dataclass(frozen=True)
@@ -71,3 +88,6 @@ class PolicyType:
     layout: Callable[[Any, int, int], Layout]  # (spec, obs_dim, act_dim)
     actor: Callable[[Any, dict[str, np.ndarray], Acting], Actor]  # (spec, arrays, acting)
     needs_reference: bool = False  # acts on a tracking task's reference, so fits tracking tasks only
+    # What the coordinator completes the sweep's spec with, from the task's state sizes (a policy
+    # laid out by them); None: the spec is complete as the sweep gives it.
+    complete: Callable[[Any, StateSize], Any] | None = None
