@@ -16,7 +16,10 @@ session's Zenoh id, and every reply carries its sender's.
 
 With an `Admission`, a worker that joins gets no job until it has said its Environment (versions
 and physics fingerprints) and it equals the coordinator's; one that differs is told apart once,
-and let in only when the admission allows mixed versions (which it records).
+and let in only when the admission allows mixed versions (which it records). A worker declares its
+queryables before its token, but a router that reconnects may pass the token on first: a probe
+that reaches no queryable is asked again, `PROBE_ATTEMPTS` times `PROBE_RETRY_S` apart, before the
+worker is refused as one that does not say its environment.
 
 Spot checks (`verify`, a share of jobs chosen by a hash of their ids, so the same jobs whatever the
 timing): a chosen job's first reply is held while the job runs again on another worker (on this
@@ -36,6 +39,7 @@ import heapq
 import itertools
 import queue
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -54,6 +58,8 @@ DROP_PAUSE_S = 1.0
 # jobs/s x this x 0.85 KB, 4 MB at 2 workers' 40 jobs/s, 41 MB at the 400/s batching allows.
 JOB_TIMEOUT_S = 120.0
 PROBE_TIMEOUT_S = 300.0  # a worker builds each task once to fingerprint it
+PROBE_ATTEMPTS = 5
+PROBE_RETRY_S = 1.0
 
 
 @dataclass
@@ -116,7 +122,7 @@ class Scheduler:
         self._namespace = namespace
         self._admission = admission
         self._probe = environment.encode(admission.probe) if admission is not None else b""
-        self._probing: set[str] = set()
+        self._probing: dict[str, int] = {}  # worker -> probes sent
         self.refused: dict[str, list[str]] = {}  # worker -> what differs; it gets no job
         self.quarantined: dict[str, str] = {}  # worker -> the spot check it failed
         self._here = JobRunner("coordinator")  # settles spot checks (its tasks are built when first needed)
@@ -238,7 +244,7 @@ class Scheduler:
             if alive and not known:
                 self._arrived(worker_id)
             elif not alive:
-                self._probing.discard(worker_id)
+                self._probing.pop(worker_id, None)
                 self.refused.pop(worker_id, None)
                 left = self._remove(worker_id)
                 if left is not None:
@@ -254,8 +260,16 @@ class Scheduler:
                 self._probed(worker_id, ok, payload)
         elif kind == "environment final":
             _, worker_id = event
-            if worker_id in self._probing:
+            if self._probing.get(worker_id, PROBE_ATTEMPTS) < PROBE_ATTEMPTS:
+                ask_again = threading.Timer(PROBE_RETRY_S, self._events.put, [("probe again", worker_id)])
+                ask_again.daemon = True
+                ask_again.start()
+            elif worker_id in self._probing:
                 self._refuse(worker_id, ["it did not say its environment (a choreograph without environment checks?)"])
+        elif kind == "probe again":
+            _, worker_id = event
+            if worker_id in self._probing:
+                self._send_probe(worker_id)
         elif kind == "reply":
             _, worker_id, job_id, attempt, ok, payload, from_worker = event
             job = self._jobs.get(job_id)
@@ -285,7 +299,11 @@ class Scheduler:
         if self._admission is None:
             self._admit(worker_id)
             return
-        self._probing.add(worker_id)
+        self._probing[worker_id] = 0
+        self._send_probe(worker_id)
+
+    def _send_probe(self, worker_id: str) -> None:
+        self._probing[worker_id] += 1
         self._session.get(
             keys.environment_key(self._namespace, worker_id),
             self._reply_handler("environment", worker_id),
@@ -307,10 +325,10 @@ class Scheduler:
             return
         differences = self._admission.expected.differences(theirs)
         if not differences:
-            self._probing.discard(worker_id)
+            del self._probing[worker_id]
             self._admit(worker_id)
         elif self._admission.allow_mixed:
-            self._probing.discard(worker_id)
+            del self._probing[worker_id]
             print(f"choreograph: worker {worker_id} differs: {'; '.join(differences)}; let in", file=sys.stderr)
             self._admission.record(worker_id, "mixed versions", differences)
             self._admit(worker_id)
@@ -318,7 +336,7 @@ class Scheduler:
             self._refuse(worker_id, differences)
 
     def _refuse(self, worker_id: str, differences: list[str]) -> None:
-        self._probing.discard(worker_id)
+        self._probing.pop(worker_id, None)
         self.refused[worker_id] = differences
         print(
             f"choreograph: worker {worker_id} gets no job: {'; '.join(differences)}"

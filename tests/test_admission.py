@@ -171,3 +171,46 @@ def test_the_jobs_spot_checked_are_a_fixed_share_chosen_by_their_ids():
     assert 0.015 < len(chosen) / len(ids) < 0.025
     assert chosen == [job_id for job_id in ids if spot_checked(job_id, 0.02)]
     assert not any(spot_checked(job_id, 0.0) for job_id in ids) and all(spot_checked(job_id, 1.0) for job_id in ids)
+
+
+# A real worker whose liveliness token goes out before its queryables, as a router that has just
+# reconnected may pass them on, or (with no delay given) that never declares them.
+LATE = """
+import sys, time
+from workers.simulation.threads import pin_single_thread
+pin_single_thread()
+from workers import worker
+from workers.contract import keys
+
+endpoint, delay = sys.argv[1], sys.argv[2:]
+session = worker.open_session([endpoint], 30, None)
+early = session.liveliness().declare_token(keys.worker_token("lab", worker.new_worker_id(session)))
+if not delay:
+    time.sleep(600)
+time.sleep(float(delay[0]))
+worker.open_session = lambda *args: session
+worker.serve([endpoint], namespace="lab", wait_s=30)
+"""
+
+
+def test_a_worker_whose_queryables_arrive_after_its_token_is_asked_again_and_a_mute_one_is_refused(
+    sweep_file, tmp_path
+):
+    path = sweep_file(seeds=[0])
+    endpoint = free_loopback_endpoint()
+    coordinator = _run(path, tmp_path / "run", endpoint)
+    started = [_script(LATE, endpoint)]
+    seen = []
+    assert coordinator.stdout is not None
+    try:
+        for line in coordinator.stdout:
+            seen.append(line)
+            if "gets no job" in line:
+                break
+        started.append(_script(LATE, endpoint, "2.5"))
+        output = "".join(seen) + coordinator.communicate(timeout=120)[0]
+    finally:
+        local_workers.stop(started)
+    assert coordinator.returncode == 0, output
+    assert output.count("gets no job: it did not say its environment") == 1, output
+    assert output.count("joined (1 connected)") == 1, output
