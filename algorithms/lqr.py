@@ -7,9 +7,12 @@ MuJoCo's tangent space of the state. Its tell solves the infinite-horizon discre
     P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA
 
 by iterating it from P = Q to its fixed point, with Q and R diagonal from params, and sets the gain
-K = -(R + B'PB)^-1 B'PA. The output is a `state_feedback` policy a = a0 + K (x - x0), the best
-policy from then on. Every later iteration evaluates it on `eval_episodes` episodes from seeded
-resets: their mean return is the iteration's, the best of them `best_return`.
+K = -(R + B'PB)^-1 B'PA. With `horizon` N > 0 it runs the same recursion N times from P_N = Q
+instead (the finite-horizon problem over N control steps) and keeps the first step's gain, the one
+receding-horizon control over N steps applies at every step. The output is a `state_feedback`
+policy a = a0 + K (x - x0), the best policy from then on. Every later iteration evaluates it on
+`eval_episodes` episodes from seeded resets: their mean return is the iteration's, the best of
+them `best_return`.
 """
 
 from __future__ import annotations
@@ -38,6 +41,9 @@ class LqrParams(BaseModel):
     position_cost: float = Field(1.0, gt=0, description="Q's diagonal on the position tangent (nv entries)")
     velocity_cost: float = Field(0.1, gt=0, description="Q's diagonal on the velocities and activations")
     action_cost: float = Field(0.01, gt=0, description="R's diagonal on the actions")
+    horizon: int = Field(
+        0, ge=0, le=RICCATI_ITERATIONS, description="0: the infinite-horizon gain; N: the first gain over N steps"
+    )
     eval_episodes: int = Field(1, ge=1, description="episodes from seeded resets per evaluation iteration")
 
 
@@ -47,16 +53,21 @@ class LqrMetrics(Metrics):
     spectral_radius: float = internal("largest |eigenvalue| of A + B K: below 1, the closed loop is stable")
 
 
-def riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """(K, P, residual) of the discrete algebraic Riccati equation, by fixed-point iteration."""
+def riccati(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, steps: int = 0
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(K, P, residual): with `steps` 0, the gain and solution of the discrete algebraic Riccati
+    equation by fixed-point iteration; else the gain of the first of `steps` control steps (the
+    terminal cost Q) and the cost-to-go P it weighs the next state by. The residual is how far P is
+    from the equation's fixed point."""
     P = Q.copy()
-    for _ in range(RICCATI_ITERATIONS):
+    for _ in range(steps - 1 if steps else RICCATI_ITERATIONS):
         BtP = B.T @ P
         gain = np.linalg.solve(R + BtP @ B, BtP @ A)
         following = Q + A.T @ P @ A - A.T @ P @ B @ gain
         done = np.abs(following - P).max() <= RICCATI_TOLERANCE * max(1.0, np.abs(following).max())
         P = following
-        if done:
+        if done and not steps:
             break
     BtP = B.T @ P
     K = -np.linalg.solve(R + BtP @ B, BtP @ A)
@@ -110,7 +121,8 @@ class Lqr:
         n = linear.A.shape[0]
         costs = np.full(n, p.velocity_cost)
         costs[: spec.nv] = p.position_cost
-        K, _, residual = riccati(linear.A, linear.B, np.diag(costs), np.diag(np.full(shape.act_dim, p.action_cost)))
+        R = np.diag(np.full(shape.act_dim, p.action_cost))
+        K, _, residual = riccati(linear.A, linear.B, np.diag(costs), R, p.horizon)
         self.solved = (residual, float(np.abs(np.linalg.eigvals(linear.A + linear.B @ K)).max()))
         arrays = {"gain": K, "state": linear.point, "action": np.zeros(shape.act_dim)}
         params = pack(spec, shape.obs_dim, shape.act_dim, arrays)

@@ -7,11 +7,15 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
 import yaml
 
 from algorithms.lqr import riccati
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import assert_same_results
+from workers.contract.kinds import Linearize
+from workers.simulation.linearize import linearize
+from workers.simulation.tasks import Task
 
 SWEEP = yaml.safe_load((ROOT / "experiments" / "pendulum-lqr.yaml").read_text())
 
@@ -38,17 +42,43 @@ def test_the_gain_solves_the_riccati_equation():
     assert np.allclose(P, P.T) and np.linalg.eigvalsh(P).min() > 0
 
 
+@pytest.mark.parametrize("task", ["InvertedPendulum-v5", "InvertedDoublePendulum-v5"])
+def test_the_gain_equals_scipys_on_the_pendulums_linearized_at_rest(task):
+    """scipy.linalg.solve_discrete_are on the same A, B, Q, R as the sweep's defaults, to 1e-8."""
+    linear = linearize(Task(task), Linearize(start=np.zeros(0), action=np.zeros(1)))
+    A, B, n = linear.A, linear.B, linear.A.shape[0]
+    Q, R = np.diag(np.r_[np.full(n // 2, 1.0), np.full(n - n // 2, 0.1)]), np.diag([0.01])
+    K, P, _ = riccati(A, B, Q, R)
+    P_scipy = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K_scipy = -np.linalg.solve(R + B.T @ P_scipy @ B, B.T @ P_scipy @ A)
+    assert np.abs(K - K_scipy).max() <= 1e-8 * np.abs(K_scipy).max()
+    assert np.abs(P - P_scipy).max() <= 1e-8 * np.abs(P_scipy).max()
+
+
+def test_the_finite_horizon_gain_is_the_recursions_first_and_tends_to_the_infinite_one():
+    rng = np.random.default_rng(1)
+    A, B, Q, R = rng.normal(size=(4, 4)), rng.normal(size=(4, 2)), np.eye(4), 0.1 * np.eye(2)
+    one, _, _ = riccati(A, B, Q, R, steps=1)  # the last step of any horizon: P = Q after it
+    assert np.allclose(one, -np.linalg.solve(R + B.T @ Q @ B, B.T @ Q @ A), rtol=1e-12, atol=0)
+    two, P, _ = riccati(A, B, Q, R, steps=2)
+    P1 = Q + A.T @ Q @ (A + B @ one)
+    assert np.allclose(P, P1, rtol=1e-12) and np.allclose(two, -np.linalg.solve(R + B.T @ P1 @ B, B.T @ P1 @ A))
+    infinite, _, _ = riccati(A, B, Q, R)
+    assert np.abs(riccati(A, B, Q, R, steps=500)[0] - infinite).max() < 1e-9 * np.abs(infinite).max()
+
+
 @pytest.mark.parametrize("task, full", [("InvertedPendulum-v5", 1000.0), ("InvertedDoublePendulum-v5", 9300.0)])
-def test_lqr_balances_the_pendulums_for_the_whole_episode(tmp_path, task, full):
+def test_lqr_balances_the_pendulums_for_the_whole_episode_on_10_seeds(tmp_path, task, full):
     run_dir = tmp_path / "run"
-    result = run_cli("run", str(write(tmp_path, task=task)), "--in-process", "--run-dir", str(run_dir))
+    sweep = write(tmp_path, task=task, seeds=list(range(10)), budget={"iterations": 2}, params={"eval_episodes": 1})
+    result = run_cli("run", str(sweep), "--in-process", "--run-dir", str(run_dir))
     assert result.returncode == 0, result.stdout + result.stderr
+    assert len(read_metrics(run_dir)) == 10
     for rows in read_metrics(run_dir).values():
-        linearized, *evaluated = rows
+        linearized, evaluated = rows
         assert linearized["episodes"] == 0 and linearized["riccati_residual"] < 1e-8
         assert linearized["spectral_radius"] < 1.0
-        for row in evaluated:  # two seeded episodes an iteration, every one to the time limit
-            assert row["mean_return"] >= full and row["env_steps"] == 1000 * row["episodes"], row
+        assert evaluated["mean_return"] >= full and evaluated["env_steps"] == 1000, evaluated
     replay = run_cli("replay", str(run_dir), "--trial", "c0-s1", "--save", str(tmp_path / "replay.rrd"))
     assert replay.returncode == 0 and "1000 steps" in replay.stdout, replay.stdout + replay.stderr
 

@@ -377,8 +377,9 @@ class Linearized(Result):
 
 class Linearize(Request):
     """Linearize one control step of the task from physics state `start` (empty: the model's
-    reference configuration at rest) with `action` held over its substeps, by MuJoCo's finite
-    differences (`mjd_transitionFD`, each substep, chained): what LQR and iLQR plan with."""
+    reference configuration at rest) with `action` held over its substeps, by finite differences of
+    the whole control step (what `mjd_transitionFD` does for one physics step, for any integrator):
+    what LQR and iLQR plan with."""
 
     KIND: ClassVar[str] = "linearize"
     RESULT: ClassVar[type[Result]] = Linearized
