@@ -1,7 +1,6 @@
 """docs/results.md, made from run directories: episodes each trial took to reach a return threshold,
-algorithms side by side on the same seeds, and a plot of best return against episodes; and for
-tracking tasks, samcon's tracking errors, a feedback policy's share of pushed starts that walk
-on, and PPO's episode length and reward against env steps.
+algorithms side by side on the same seeds, and a plot of best return against episodes (tracking
+tasks' runs go to docs/tracking.md, by docs/tracking_results.py).
 
     python docs/results.py RUN_DIR... [--out docs/results.md]
 
@@ -25,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from docs import search_results, tracking_results  # noqa: E402
+from docs import search_results  # noqa: E402
 
 # Thresholds of Mania et al. (2018), Table 1, for the tasks we compare on.
 THRESHOLDS = {"Swimmer-v5": 325.0, "Hopper-v5": 3000.0}
@@ -65,13 +64,11 @@ def main() -> None:
     parser.add_argument("--searches", type=Path, help="the OUT_DIR of `docs/search_results.py run`")
     args = parser.parse_args()
     by_task: dict[str, list[dict]] = defaultdict(list)
-    tracking = []
     for run_dir in args.runs:
         run = read_run(run_dir)
         if isinstance(run["task"], dict):
-            tracking.append(run)
-        else:
-            by_task[run["task"]].append(run)
+            parser.error(f"{run_dir} is a tracking task's run: docs/tracking_results.py reports those")
+        by_task[run["task"]].append(run)
 
     lines = [
         "# Learning results",
@@ -139,8 +136,6 @@ def main() -> None:
         figure.savefig(picture, dpi=100)
         plt.close(figure)
         lines += [f"![best return against episodes on {task}]({picture.name})", ""]
-    if tracking:
-        lines += tracking_results.sections(tracking, args.out.parent)
     if args.searches:
         lines += search_results.section(args.searches, args.out.parent)
     args.out.write_text("\n".join(lines))

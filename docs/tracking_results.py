@@ -1,34 +1,62 @@
-"""The tracking sections of docs/results.md (docs/results.py calls `sections`): what samcon
-reconstructed, how often a feedback policy survives pushed starts, and PPO's progress.
+"""docs/tracking.md, made from run directories of tracking tasks: what samcon reconstructed, how
+often a feedback policy survives pushed starts, PPO's progress, and the pictures of the runs.
+
+    python docs/tracking_results.py RUN_DIR... [--out docs/tracking.md]
 
 Numbers that training does not log are computed here with the workers' own code: the zero-offset
 baseline of a samcon trial, and a feedback policy's episodes on seeds it was not trained on.
+Needs matplotlib (`pip install 'choreograph[docs]'`).
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-import numpy as np
+import matplotlib
 
-from orchestrator import motion
-from orchestrator.replay import trial_config
-from orchestrator.sweep_schema import TrialConfig
-from workers.contract import wire
-from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated
-from workers.contract.motion import TRACKING_COLUMNS, ImitateSpec
-from workers.contract.policies import layout
-from workers.simulation.handlers import JobRunner
-from workers.simulation.motion.clip import parse
-from workers.simulation.tasks import task_info
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from docs.results import read_run  # noqa: E402
+from orchestrator import motion  # noqa: E402
+from orchestrator.replay import trial_config  # noqa: E402
+from orchestrator.sweep_schema import TrialConfig  # noqa: E402
+from workers.contract import wire  # noqa: E402
+from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated  # noqa: E402
+from workers.contract.motion import TRACKING_COLUMNS, ImitateSpec  # noqa: E402
+from workers.contract.policies import layout  # noqa: E402
+from workers.simulation.handlers import JobRunner  # noqa: E402
+from workers.simulation.motion.clip import parse  # noqa: E402
+from workers.simulation.tasks import task_info  # noqa: E402
 
 HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's generator in practice
 MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)
 
 
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--out", type=Path, default=Path(__file__).with_name("tracking.md"))
+    args = parser.parse_args()
+    runs = [read_run(run_dir) for run_dir in args.runs]
+    lines = [
+        "# Tracking motion clips",
+        "",
+        "Made by `python docs/tracking_results.py " + " ".join(str(p) for p in args.runs) + "` (do not edit by hand),",
+        "from run directories of `choreograph run experiments/<name>.yaml` with the sweep files named below,",
+        "recorded with the tracking reward as DeepMimic's `CalcRewardImitate` computes it.",
+        "",
+    ]
+    args.out.write_text("\n".join(lines + sections(runs, args.out.parent)))
+    print(f"wrote {args.out}")
+
+
 def sections(runs: list[dict], out: Path) -> list[str]:
-    lines = ["# Tracking motion clips", ""]
+    lines = []
     samcon = [r for r in runs if r["algorithm"] == "samcon"]
     feedback = [r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"]
     ppo = [r for r in runs if r["algorithm"] == "ppo"]
@@ -79,16 +107,18 @@ def _samcon(runs: list[dict]) -> list[str]:
         "## samcon: open-loop control reconstructed from the clip's start",
         "",
         "Tracking errors are means over the sequence's control steps (30 per second), after each step:",
-        "the root's position error, the mean body position error relative to the root and the mean",
-        "body rotation error (`root_error`, `body_error`, `body_rotation_error`). Zero offsets is PD",
-        "control towards the reference alone, from the same start (its errors until it fell). The",
+        "the root's position error, the mean body position error relative to the root, the mean",
+        "body rotation error and the mean end-effector error (hands and feet, each relative to its",
+        "character's root in its heading frame, as DeepMimic's reward takes them: `root_error`,",
+        "`body_error`, `body_rotation_error`, `end_effector_error`). Zero offsets is PD control",
+        "towards the reference alone, from the same start (its errors until it fell). The",
         "tracking cost is the sum over steps of 1 - DeepMimic's reward, and a full step's cost for each",
         "step a fall took from a window. Wall time on this machine's 2 cores, coordinator and 2 local",
         "workers.",
         "",
         "| clip | sweep file | steps (s) | samples x windows | root (m) | body (m) | body rotation (rad) "
-        "| cost | zero offsets: root, body, body rotation, cost | wall time |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| end effector (m) | cost | zero offsets: root, body, body rotation, end effector, cost | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -100,13 +130,14 @@ def _samcon(runs: list[dict]) -> list[str]:
         assert isinstance(base, Simulated)
         rows = run["trials"][0]
         params = run["sweep"]["params"]
-        shown = [TRACKING_COLUMNS.index(name) for name in ("root_error", "body_error", "body_rotation_error")]
+        names = ("root_error", "body_error", "body_rotation_error", "end_effector_error")
+        shown = [TRACKING_COLUMNS.index(name) for name in names]
         mean, zero_mean = tracking[:, shown].mean(axis=0), base.tracking[:, shown].mean(axis=0)
         fell = f" (fell at step {len(base.tracking)})" if base.ended else ""
         lines.append(
             f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {steps} ({steps * dt:.2f}) "
-            f"| {params['samples']} x {len(rows)} | {mean[0]:.3f} | {mean[1]:.3f} | {mean[2]:.3f} "
-            f"| {rows[-1]['best_cost']:.2f} | {zero_mean[0]:.3f}, {zero_mean[1]:.3f}, {zero_mean[2]:.3f}, "
+            f"| {params['samples']} x {len(rows)} | {' | '.join(f'{e:.3f}' for e in mean)} "
+            f"| {rows[-1]['best_cost']:.2f} | {', '.join(f'{e:.3f}' for e in zero_mean)}, "
             f"{base.cost:.2f}{fell} | {rows[-1]['elapsed_s']:.0f} s |"
         )
     return [*lines, ""]
@@ -204,3 +235,7 @@ def _ppo(run: dict, out: Path) -> list[str]:
     figure.savefig(picture, dpi=100)
     plt.close(figure)
     return [*lines, "", f"![PPO's episode length and reward per step against env steps on {clip}]({picture.name})", ""]
+
+
+if __name__ == "__main__":
+    main()
