@@ -90,7 +90,6 @@ def _run_commands(commands: argparse._SubParsersAction) -> None:
     status.add_argument("run_dir", type=Path)
 
 
-
 def _host_commands(commands: argparse._SubParsersAction) -> None:
     worker = commands.add_parser("worker", help="serve a running coordinator")
     worker.add_argument(
@@ -130,7 +129,6 @@ def _host_commands(commands: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help=f"a namespace with its own coordinator and worker identities (repeatable; default: {DEFAULT_NAMESPACE})",
     )
-
 
 
 def _view_commands(commands: argparse._SubParsersAction) -> None:

@@ -163,4 +163,3 @@ class ZenohCoordinator:
         if self.log is not None:
             self.log.close()
         self.session.close()
-

@@ -183,4 +183,3 @@ def status(args: argparse.Namespace) -> int:
         if event["event"] == "quarantined":
             warn(f"worker {event['worker']} was quarantined: {'; '.join(map(str, event['details']))}")
     return 0
-

@@ -83,4 +83,3 @@ def certs_init(args: argparse.Namespace) -> int:
         )
     console.print("Copy worker.json5 (it holds the workers' key) to the worker hosts, router.json5 to the routers'.")
     return 0
-

@@ -1,5 +1,5 @@
 """Motion on the coordinator's side: tracking tasks in sweep files (`task: {imitate: walk}`), read
-from files and checked here, and a feedback policy's a_hat read from its samcon trial.
+from files and checked here, and a feedback policy's a_hat read from its samcon or mpc trial.
 
 A clip is a name (one of the humanoid clips pybullet's data files carry, `choreograph[motion]`) or a
 path to a DeepMimic clip; a character is `humanoid` (choreograph's own, DeepMimic's skeleton) or an
@@ -131,7 +131,7 @@ def _resolve(config_json: str) -> ImitateSpec:
 
 
 def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
-    """The policy as jobs carry it: a feedback policy with its a_hat, read from the samcon trial
+    """The policy as jobs carry it: a feedback policy with its a_hat, read from the samcon or mpc trial
     its `a_hat` names and checked against the task; raises UserError."""
     if not isinstance(policy, FeedbackPolicy):
         return policy
@@ -146,7 +146,7 @@ def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
             done = arrays["tracking"] if "tracking" in arrays else arrays["errors"]
             offsets = np.asarray(arrays["offsets"], dtype=np.float64)
     except (OSError, ValueError, KeyError, yaml.YAMLError) as exc:
-        raise UserError(f"policy.a_hat: {folder} is not a samcon trial's folder: {exc}") from None
+        raise UserError(f"policy.a_hat: {folder} is not a samcon or mpc trial's folder: {exc}") from None
     clip = config.get("task", {}).get("imitate") if isinstance(config, dict) else None
     if not isinstance(task, ImitateSpec) or clip != task.clip:
         raise UserError(f"policy.a_hat: {folder} reconstructed clip {clip!r}, and this trial's task is another")
@@ -154,5 +154,5 @@ def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
     if offsets.ndim != 2 or offsets.shape[1] != act_dim or not np.isfinite(offsets).all():
         raise UserError(f"{path}: offsets of shape {offsets.shape}, expected (steps, {act_dim}), finite")
     if len(done) != len(offsets):
-        raise UserError(f"{path}: samcon reconstructed {len(done)} of its {len(offsets)} steps; let it finish")
+        raise UserError(f"{path}: the trial ran {len(done)} of its {len(offsets)} steps; let it finish")
     return policy.model_copy(update={"offsets": tuple(map(tuple, offsets.tolist()))})

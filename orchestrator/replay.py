@@ -53,9 +53,7 @@ def trial_config(folder: Path) -> TrialConfig:
         raise UserError(f"{config_path}: not a trial config: {exc}") from None
 
 
-def motion_job(
-    run_dir: Path, trial_id: str, iteration: int | None, seed: int
-) -> tuple[TrialConfig, wire.Job]:
+def motion_job(run_dir: Path, trial_id: str, iteration: int | None, seed: int) -> tuple[TrialConfig, wire.Job]:
     path = policy_file(run_dir, trial_id, iteration)
     config = trial_config(run_dir / "trials" / trial_id)
     task = motion.resolve(config.task)
@@ -64,8 +62,7 @@ def motion_job(
     try:
         with np.load(path, allow_pickle=False) as arrays:
             params = [
-                np.asarray(arrays[name], dtype=np.float64)
-                for name, _ in layout(policy, info.obs_dim, info.act_dim)
+                np.asarray(arrays[name], dtype=np.float64) for name, _ in layout(policy, info.obs_dim, info.act_dim)
             ]
             shapes = [shape for _, shape in layout(policy, info.obs_dim, info.act_dim)]
             if [p.shape for p in params] != shapes:

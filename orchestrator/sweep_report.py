@@ -25,7 +25,6 @@ def short(value: Any) -> str:
     return yaml.safe_dump(value, default_flow_style=True, width=1000).strip().removesuffix("...").strip()
 
 
-
 def load_yaml(text: str, path: Path) -> tuple[dict, dict[KeyPath, int]]:
     """The document as plain data, and the line of every key path in it."""
     loader = yaml.SafeLoader(text)

@@ -166,5 +166,3 @@ def one_of(value: str, choices: list[str], what: str) -> str:
         guess = f"; did you mean {hint[0]!r}?" if hint else ""
         raise ValueError(f"unknown {what} {value!r}; expected one of: {', '.join(choices)}{guess}")
     return value
-
-

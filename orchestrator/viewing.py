@@ -97,4 +97,3 @@ def _serve_until_stopped(args: argparse.Namespace, rec: rr.RecordingStream, what
         except KeyboardInterrupt:
             pass
     rec.disconnect()
-

@@ -16,7 +16,7 @@ from workers.contract.policies import TYPES, layout, num_params, pack, unflatten
 from workers.contract.policies.mlp import MlpPolicy
 
 # A policy type a user adds: a constant action, whatever the observation. Nothing else changes.
-CONSTANT = '''
+CONSTANT = """
 from typing import Literal
 
 import numpy as np
@@ -44,7 +44,7 @@ POLICY = PolicyType(
     layout=lambda spec, obs_dim, act_dim: [("action", (act_dim,))],
     actor=lambda spec, arrays, acting: Constant(arrays["action"], *acting.bounds),
 )
-'''
+"""
 
 
 def test_the_registry_holds_every_type_and_their_layouts():

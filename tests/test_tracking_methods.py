@@ -253,12 +253,12 @@ def test_policies_that_do_not_fit_the_algorithm_or_the_task_exit_2(tmp_path, sam
         "gym feedback": ({**fb, "task": "Hopper-v5"}, "a feedback policy needs a tracking task"),
         "no folder": (
             {**fb, "policy": {"type": "feedback", "a_hat": "nowhere"}},
-            "is not a samcon trial's folder",
+            "is not a samcon or mpc trial's folder",
         ),
         "other clip": ({**fb, "task": {**PUSHED, "imitate": "run"}}, "reconstructed clip 'walk'"),
         "unfinished": (
             {**fb, "policy": {"type": "feedback", "a_hat": str(incomplete)}},
-            "samcon reconstructed 12 of its 24 steps",
+            "the trial ran 12 of its 24 steps",
         ),
     }
     for name, (config, expected) in cases.items():
@@ -332,7 +332,7 @@ def test_tracking_jobs_round_trip_and_malformed_ones_get_a_job_error_naming_the_
             record,
             "needs a_hat of (steps, 28)",
         ),
-        "samcon on a gymnasium task": (OpenLoopPolicy(steps=3), simulate, "samcon needs a tracking task"),
+        "samcon on a gymnasium task": (OpenLoopPolicy(steps=3), simulate, "samcon and mpc need a tracking task"),
     }
     for name, (policy, request, expected) in cases.items():
         on = "Hopper-v5" if "gymnasium" in name else task

@@ -325,9 +325,9 @@ class Simulated(Result):
 
 
 class Simulate(Request):
-    """samcon's sample: from physics state `start` (empty: the clip's start state), apply
-    offsets + sigma * noise for one window of control steps, the noise drawn from `noise_seed`, on a
-    tracking task."""
+    """samcon's and mpc's sample: from physics state `start` (empty: the clip's start state), apply
+    offsets + sigma * noise for one window of control steps, the noise drawn from `noise_seed`
+    (none on the first `fixed` steps: mpc's action under way), on a tracking task."""
 
     KIND: ClassVar[str] = "simulate"
     RESULT: ClassVar[type[Result]] = Simulated
@@ -336,15 +336,20 @@ class Simulate(Request):
     offsets: Matrix  # (window, act_dim) what the samples spread around
     sigma: float = Field(ge=0)
     noise_seed: int = Seed
+    fixed: int = Field(0, ge=0)
 
     @model_validator(mode="after")
     def _consistent(self) -> Simulate:
         if not 1 <= self.offsets.shape[0] <= 1000 or not all_finite(self.offsets, self.start):
             raise ValueError("offsets must be finite, 1 to 1000 steps, and the start state finite")
+        if self.fixed > self.offsets.shape[0]:
+            raise ValueError(f"fixed ({self.fixed}) must not exceed the window's {self.offsets.shape[0]} steps")
         return self
 
     def sample(self) -> np.ndarray:
-        return self.offsets + self.sigma * np.random.default_rng(self.noise_seed).standard_normal(self.offsets.shape)
+        noise = np.random.default_rng(self.noise_seed).standard_normal(self.offsets.shape)
+        noise[: self.fixed] = 0.0
+        return self.offsets + self.sigma * noise
 
     def answered_by(self, result: Result) -> str | None:
         assert isinstance(result, Simulated)

@@ -98,9 +98,7 @@ def check_states(task: Task, states: list[np.ndarray]) -> None:
 
 @handles(Evaluate)
 def _evaluate(task: Task, spec: PolicySpec, requests: Sequence[Evaluate]) -> list[Evaluated]:
-    return [
-        evaluate(task, actor(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seeds) for r in requests
-    ]
+    return [evaluate(task, actor(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seeds) for r in requests]
 
 
 @handles(Collect)
@@ -121,8 +119,7 @@ def _collect(task: Task, spec: PolicySpec, requests: Sequence[Collect]) -> list[
 @handles(Record)
 def _record(task: Task, spec: PolicySpec, requests: Sequence[Record]) -> list[Recorded]:
     return [
-        record_episode(task, actor(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seed)
-        for r in requests
+        record_episode(task, actor(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seed) for r in requests
     ]
 
 
@@ -130,7 +127,7 @@ def _record(task: Task, spec: PolicySpec, requests: Sequence[Record]) -> list[Re
 def _simulate(task: Task, spec: PolicySpec, requests: Sequence[Simulate]) -> list[Simulated]:
     env, info = task.reference, task.info
     if env is None:
-        raise ValueError(f"samcon needs a tracking task, not {task.task_id}")
+        raise ValueError(f"samcon and mpc need a tracking task, not {task.task_id}")
     if any(r.offsets.shape[1] != info.act_dim for r in requests):
         raise ValueError(f"{task.task_id} needs offsets of {info.act_dim} columns")
     check_states(task, [r.start for r in requests if len(r.start)])

@@ -100,7 +100,6 @@ class Task:
             state=StateSize(self.env.model.nq, self.env.model.nv, self.env.model.na),
         )
 
-
     def deviation_from(self, point: np.ndarray) -> np.ndarray:
         """The physics state now less `point` (qpos, qvel, act) in MuJoCo's tangent space."""
         model, data = self.env.model, self.env.data

@@ -1,0 +1,200 @@
+"""Model-predictive control of a tracking task: at every control step, plan `horizon` steps ahead by
+sampling, apply the plan's first action, and plan again from where it leads.
+
+Each iteration is one control step k. The action a_k that step applies was chosen by the last
+iteration (zero at the clip's start); the plan holds the `horizon` actions after it. A worker
+applies a_k from the state s_k (empty: the clip's start), the executed step; `samples` others
+simulate a_k and then the plan plus noise of standard deviation `sigma` (the first of them the plan
+itself, noise-free) from s_k too, so that they plan from s_{k+1} without waiting for it: physics
+is deterministic, and all of them pass through it. All are `simulate` jobs, the state travelling
+in them as in samcon's. A sample's cost is the sum over its steps of 1 - reward plus
+`root_cost` x root error, `body_cost` x body error and `end_effector_cost` x end-effector error
+(metres), and `fall_cost` for each step of the window a fall took from it. The planner makes the
+next plan from the samples:
+
+- `predictive_sampling` (MJPC's, with a knot per control step): the lowest-cost sample's actions.
+- `mppi` (Williams et al. 2017): the samples' actions weighted by exp(-(cost - lowest) / temperature).
+- `cem`: the mean of the `elites` lowest-cost samples' actions (the spread stays `sigma`).
+
+Its first action is a_{k+1}, and the plan shifts by a step (zero offsets, the reference's PD
+targets alone, at its end). The trial stops when `policy.steps` steps have run, or the character
+fell, or a clip that does not loop ended. Its output, the executed actions from the clip's start,
+is the trial's best policy (an `open_loop` policy, best_policy.npz's `offsets` with the `tracking`
+row of each step): `choreograph replay` plays it, and a `feedback` policy takes it as `a_hat`. Its
+tracking metrics are the executed step's.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
+from algorithms.common.tracking import tracking_means
+from workers.contract.kinds import WIDTH, Simulate, Simulated
+from workers.contract.motion import TRACKING_COLUMNS
+from workers.contract.policies.open_loop import OpenLoopPolicy
+from workers.contract.wire import Result
+
+ERRORS = {name: TRACKING_COLUMNS.index(f"{name}_error") for name in ("root", "body", "end_effector")}
+
+
+class MpcParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    planner: Literal["predictive_sampling", "mppi", "cem"] = Field(
+        "predictive_sampling", description="how the samples make the next plan: the best, a weighted mean, elites"
+    )
+    horizon: int = Field(15, ge=1, le=999, description="control steps planned ahead (15: 0.5 s at 30 Hz)")
+    samples: int = Field(32, ge=2, le=10_000, description="samples simulated per control step")
+    sigma: float = Field(0.1, gt=0, description="standard deviation (rad) of the samples' offsets around the plan")
+    root_cost: float = Field(1.0, ge=0, description="cost per metre of root position error, per step")
+    body_cost: float = Field(0.0, ge=0, description="cost per metre of mean body position error, per step")
+    end_effector_cost: float = Field(0.0, ge=0, description="cost per metre of mean end-effector error, per step")
+    fall_cost: float = Field(3.0, ge=0, description="cost of each step of the window a fall took")
+    temperature: float = Field(0.1, gt=0, description="mppi: the weights' lambda, in units of cost")
+    elites: int = Field(8, ge=1, description="cem: the lowest-cost samples averaged")
+
+    @model_validator(mode="after")
+    def _elites_within_samples(self) -> MpcParams:
+        if self.planner == "cem" and self.elites > self.samples:
+            raise ValueError(f"elites ({self.elites}) must not exceed samples ({self.samples})")
+        return self
+
+
+@dataclass(frozen=True)
+class MpcMetrics(Metrics):
+    plan_cost: float = internal("cost of the plan made at this step (over its samples' window)")
+    fell: float = internal("share of this step's samples that fell")
+    steps_done: int = reported("control steps executed so far")
+
+
+@dataclass
+class _Executed:
+    start: np.ndarray  # s_k: MuJoCo's integration state (empty: the clip's start)
+    actions: np.ndarray  # (steps so far, act_dim)
+    tracking: np.ndarray  # (steps so far, WIDTH)
+    reward: float
+    fell: bool = False
+    clip_ended: bool = False
+
+
+class Mpc:
+    def __init__(self, params: MpcParams, shape: TrialShape):
+        if not isinstance(shape.policy, OpenLoopPolicy):
+            raise ValueError("mpc executes an open_loop policy")
+        self.params, self.shape = params, shape
+        self.steps = shape.policy.steps
+        self.rng = np.random.default_rng(shape.seed)
+        self.plan = np.zeros((params.horizon + 1, shape.act_dim))  # a_k, then the horizon after it
+        self.done = _Executed(np.zeros(0), np.zeros((0, shape.act_dim)), np.zeros((0, WIDTH)), 0.0)
+        self.asked: list[Simulate] = []
+        self.best_policy: Policy | None = None
+
+    def ask(self) -> list[Simulate]:
+        p, start = self.params, self.done.start
+        seeds = self.rng.integers(0, 2**63, size=p.samples, dtype=np.int64)
+        executed = Simulate(start=start, offsets=self.plan[:1], sigma=0.0, noise_seed=0)
+        samples = [
+            Simulate(start=start, offsets=self.plan, sigma=p.sigma if j else 0.0, noise_seed=int(seed), fixed=1)
+            for j, seed in enumerate(seeds)
+        ]
+        self.asked = [executed, *samples]
+        return self.asked
+
+    def tell(self, answers: Sequence[Result]) -> Told:
+        results = expect(answers, Simulated)
+        if len(results) != len(self.asked):
+            raise ValueError(f"expected {len(self.asked)} results, got {len(results)}")
+        executed, samples = results[0], results[1:]
+        costs = np.array([self._cost(r) for r in samples])
+        chosen = self._next_plan(costs, [self._actions(q, r) for q, r in zip(self.asked[1:], samples)])
+        done = self.done
+        self.done = _Executed(
+            executed.end,
+            np.vstack([done.actions, executed.actions]),
+            np.vstack([done.tracking, executed.tracking]),
+            done.reward + executed.reward,
+            fell=executed.ended,
+            clip_ended=any(len(r.actions) == 1 and not r.ended for r in samples),
+        )
+        self.plan = np.vstack([chosen[1:], np.zeros((1, self.shape.act_dim))])
+        self.asked = []
+        self.best_policy = self._policy()
+        metrics = MpcMetrics(
+            episodes=0,
+            env_steps=int(sum(len(r.actions) for r in results)),
+            best_return=self.done.reward,
+            mean_return=float(np.mean([r.reward for r in samples])),
+            plan_cost=float(costs.min()),
+            fell=float(np.mean([r.ended for r in samples])),
+            steps_done=len(self.done.actions),
+            tracking=tracking_means(executed.tracking, tracked=True),
+        )
+        return Told(metrics, ("best",))  # the executed trajectory grew by a step
+
+    def _cost(self, r: Simulated) -> float:
+        p = self.params
+        lost = len(self.plan) - len(r.actions) if r.ended else 0
+        errors = r.tracking[:, list(ERRORS.values())].sum(axis=0)
+        weighted = p.root_cost * errors[0] + p.body_cost * errors[1] + p.end_effector_cost * errors[2]
+        return r.cost - lost + float(weighted) + p.fall_cost * lost  # r.cost counts a lost step as 1
+
+    def _actions(self, request: Simulate, result: Simulated) -> np.ndarray:
+        """The sample's actions over the whole window: those applied, then those a fall or the
+        clip's end cut off, as drawn (`Simulate.sample` draws the same noise again)."""
+        applied = len(result.actions)
+        return np.vstack([result.actions, request.sample()[applied:]])
+
+    def _next_plan(self, costs: np.ndarray, actions: list[np.ndarray]) -> np.ndarray:
+        p = self.params
+        if p.planner == "predictive_sampling":
+            return actions[int(np.argmin(costs))]  # the first of equals: the noise-free plan
+        if p.planner == "mppi":
+            weights = np.exp(-(costs - costs.min()) / p.temperature)
+            return np.tensordot(weights / weights.sum(), np.stack(actions), axes=1)
+        elites = np.argsort(costs, kind="stable")[: p.elites]
+        return np.mean([actions[i] for i in elites], axis=0)
+
+    def _policy(self) -> Policy:
+        """The executed actions as an open-loop sequence (zeros where none ran yet)."""
+        done = self.done
+        offsets = np.zeros((self.steps, self.shape.act_dim))
+        offsets[: len(done.actions)] = done.actions
+        obs_dim = self.shape.obs_dim
+        extras: dict[str, np.ndarray | np.generic] = {"tracking": done.tracking.copy(), "fell": np.bool_(done.fell)}
+        return Policy(offsets.ravel(), np.zeros(obs_dim), np.ones(obs_dim), done.reward, extras)
+
+    def stop(self) -> str | None:
+        if self.done.fell:
+            return f"the character fell at step {len(self.done.actions)}"
+        if len(self.done.actions) >= self.steps:
+            return "the sequence is complete"
+        return "the clip ended" if self.done.clip_ended else None
+
+    def policies(self) -> dict[str, Policy]:
+        return {} if self.best_policy is None else {"best": self.best_policy}
+
+    def state_dict(self) -> dict[str, Any]:
+        return copy.deepcopy({"rng": self.rng.bit_generator.state, "plan": self.plan, "done": vars(self.done)})
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        state = copy.deepcopy(state)
+        self.rng.bit_generator.state = state["rng"]
+        self.plan = np.asarray(state["plan"], dtype=np.float64)
+        self.done = _Executed(**state["done"])
+        self.asked = []
+        self.best_policy = self._policy() if len(self.done.actions) else None
+
+
+ALGORITHM = AlgorithmSpec(
+    summary="MPC: receding-horizon sampling planners (predictive sampling, MPPI, CEM) tracking a clip",
+    params=MpcParams,
+    metrics=MpcMetrics,
+    build=Mpc,
+    policies=("open_loop",),
+)

@@ -1,0 +1,123 @@
+"""mpc: receding-horizon sampling planners tracking a clip, each control step's samples jobs for
+the workers; the executed actions an open-loop policy that replays, and a feedback policy's a_hat."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from algorithms.common.interface import TrialShape
+from algorithms.mpc import Mpc, MpcParams
+from orchestrator import sweep
+from orchestrator.motion import ImitateConfig, resolve
+from tests.conftest import read_metrics, run_cli
+from tests.test_resume import write
+from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, feedback, run_job
+from workers.contract.kinds import WIDTH, Simulate, Simulated
+from workers.contract.motion import TRACKING_COLUMNS
+from workers.contract.policies.feedback import FeedbackPolicy
+from workers.contract.policies.open_loop import OpenLoopPolicy
+
+MPC = {
+    "name": "mpc",
+    "algorithm": "mpc",
+    "task": WALK,
+    "policy": {"type": "open_loop", "steps": 12},
+    "seeds": [0],
+    "budget": {"iterations": 100},
+    "params": {"horizon": 5, "samples": 6, "elites": 3},
+    "checkpoint": {"every": 3},
+}
+
+
+@pytest.mark.parametrize("planner", ["predictive_sampling", "mppi", "cem"])
+def test_every_planner_gives_the_same_numbers_on_one_worker_and_on_two_killed_and_resumed(tmp_path, planner):
+    _same_after_kill_9_on_two_workers_as_on_one(tmp_path, {**MPC, "params": {**MPC["params"], "planner": planner}})
+    rows = read_metrics(tmp_path / "one")["c0-s0"]
+    assert [row["steps_done"] for row in rows] == list(range(1, 13))  # a control step an iteration
+
+
+def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_the_logged_errors(tmp_path):
+    """Zero offsets (PD towards the reference alone) fall at step 31 of walk; mpc runs 45 steps on
+    16 samples of 10 steps. Replayed from the clip's start in one window, the executed actions give
+    the tracking rows logged step by step, bit for bit, and a feedback policy takes them as a_hat."""
+    config = {**MPC, "policy": {"type": "open_loop", "steps": 45}, "params": {"horizon": 10, "samples": 16}}
+    run_dir = tmp_path / "run"
+    result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(run_dir))
+    assert result.returncode == 0 and "the sequence is complete" in result.stdout, result.stdout + result.stderr
+    trial = run_dir / "trials" / "c0-s0"
+    with np.load(trial / "best_policy.npz") as saved:
+        offsets, tracking, fell = saved["offsets"], saved["tracking"], bool(saved["fell"])
+    assert offsets.shape == (45, 28) and tracking.shape == (45, WIDTH) and not fell
+    assert tracking[:, -1].max() == 0.0  # no step failed ProtoMotions' rule
+    rows = read_metrics(run_dir)["c0-s0"]
+    root = TRACKING_COLUMNS.index("root_error")
+    np.testing.assert_array_equal([row["root_error"] for row in rows], tracking[:, root])
+    task = resolve(ImitateConfig(**WALK))
+    replay, zero = (Simulate(start=np.zeros(0), offsets=o, sigma=0.0, noise_seed=0) for o in (offsets, 0 * offsets))
+    [replayed, pd_alone] = run_job(task, OpenLoopPolicy(steps=45), replay, zero)
+    assert isinstance(replayed, Simulated) and isinstance(pd_alone, Simulated)
+    assert not replayed.ended and pd_alone.ended and len(pd_alone.actions) == 31
+    np.testing.assert_array_equal(replayed.tracking, tracking)
+    assert replayed.reward == pytest.approx(rows[-1]["best_return"], rel=1e-12)
+    [spec] = [t.policy for t in sweep.load(write(tmp_path, feedback(trial))).trials]
+    assert isinstance(spec, FeedbackPolicy)
+    np.testing.assert_array_equal(np.array(spec.offsets), offsets)
+
+
+def _planned(planner: str, costs: list[float], **params) -> np.ndarray:
+    """The plan `planner` makes of samples whose actions are all equal to their cost."""
+    shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None)
+    mpc = Mpc(MpcParams(planner=planner, horizon=2, samples=len(costs), root_cost=0.0, **params), shape)
+    mpc.ask()
+
+    def window(cost: float) -> Simulated:
+        rows = np.full((3, 2), cost)
+        return Simulated(
+            actions=rows, cost=cost, reward=0.0, tracking=np.zeros((3, WIDTH)), ended=False, end=np.ones(4)
+        )
+
+    executed = Simulated(
+        actions=np.zeros((1, 2)), cost=0.0, reward=1.0, tracking=np.zeros((1, WIDTH)), ended=False, end=np.ones(4)
+    )
+    mpc.tell([executed, *map(window, costs)])
+    return mpc.plan
+
+
+def test_the_planners_make_the_next_plan_of_the_best_a_weighted_mean_and_the_elites():
+    costs = [0.5, 0.2, 0.3, 0.9]
+    np.testing.assert_array_equal(_planned("predictive_sampling", costs)[:2], np.full((2, 2), 0.2))
+    np.testing.assert_array_equal(_planned("predictive_sampling", costs)[2], np.zeros(2))  # the shifted end
+    np.testing.assert_allclose(_planned("cem", costs, elites=2)[:2], np.full((2, 2), 0.25), rtol=1e-12)
+    weights = np.exp(-(np.array(costs) - 0.2) / 0.5)
+    mppi = float(weights @ np.array(costs) / weights.sum())
+    np.testing.assert_allclose(_planned("mppi", costs, temperature=0.5)[:2], np.full((2, 2), mppi), rtol=1e-12)
+    np.testing.assert_allclose(_planned("mppi", costs, temperature=1e-6)[:2], np.full((2, 2), 0.2), rtol=1e-9)
+
+
+def test_the_first_step_of_a_sample_is_the_action_under_way():
+    request = Simulate(start=np.zeros(0), offsets=np.ones((4, 3)), sigma=0.5, noise_seed=7, fixed=1)
+    drawn = request.sample()
+    np.testing.assert_array_equal(drawn[0], np.ones(3))
+    free = Simulate(start=np.zeros(0), offsets=np.ones((4, 3)), sigma=0.5, noise_seed=7).sample()
+    np.testing.assert_array_equal(drawn[1:], free[1:])  # the same noise after it: samcon's unchanged
+
+
+def test_bad_mpc_params_exit_2_naming_the_key(tmp_path):
+    cases = {
+        "planner": ({"planner": "ilqg"}, "params.planner"),
+        "horizon": ({"horizon": 0}, "params.horizon"),
+        "elites": ({"planner": "cem", "samples": 4, "elites": 5}, "elites (5) must not exceed samples (4)"),
+        "sigma": ({"sigma": -1.0}, "params.sigma"),
+    }
+    for name, (params, expected) in cases.items():
+        config = {**MPC, "params": params}
+        result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / name))
+        assert result.returncode == 2 and expected in result.stdout, (name, result.stdout)
+        assert "Traceback" not in result.stdout + result.stderr and not (tmp_path / name).exists()
+    for config, expected in (
+        ({**MPC, "policy": {"type": "linear"}}, "mpc takes open_loop policies, not linear"),
+        ({**MPC, "task": "Hopper-v5"}, "needs a tracking task"),
+    ):
+        result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "x"))
+        assert result.returncode == 2 and expected in " ".join(result.stdout.split()), result.stdout
