@@ -9,7 +9,8 @@ itself, noise-free) from s_k too, so that they plan from s_{k+1} without waiting
 is deterministic, and all of them pass through it. All are `simulate` jobs, the state travelling
 in them as in samcon's. A sample's cost is the sum over its steps of 1 - reward plus
 `root_cost` x root error, `body_cost` x body error and `end_effector_cost` x end-effector error
-(metres), and `fall_cost` for each step of the window a fall took from it. The planner makes the
+(metres), and `fall_cost` for each step of the window a fall took from it. The noise is drawn per
+step, or with `knots` at that many knots over the horizon, linear between them (MJPC's splines). The planner makes the
 next plan from the samples:
 
 - `predictive_sampling` (MJPC's, with a knot per control step): the lowest-cost sample's actions.
@@ -52,6 +53,9 @@ class MpcParams(BaseModel):
     horizon: int = Field(15, ge=1, le=999, description="control steps planned ahead (15: 0.5 s at 30 Hz)")
     samples: int = Field(32, ge=2, le=10_000, description="samples simulated per control step")
     sigma: float = Field(0.1, gt=0, description="standard deviation (rad) of the samples' offsets around the plan")
+    knots: int = Field(
+        0, ge=0, le=1000, description="noise at this many knots over the horizon, linear between (0: each step)"
+    )
     root_cost: float = Field(1.0, ge=0, description="cost per metre of root position error, per step")
     body_cost: float = Field(0.0, ge=0, description="cost per metre of mean body position error, per step")
     end_effector_cost: float = Field(0.0, ge=0, description="cost per metre of mean end-effector error, per step")
@@ -60,9 +64,11 @@ class MpcParams(BaseModel):
     elites: int = Field(8, ge=1, description="cem: the lowest-cost samples averaged")
 
     @model_validator(mode="after")
-    def _elites_within_samples(self) -> MpcParams:
+    def _consistent(self) -> MpcParams:
         if self.planner == "cem" and self.elites > self.samples:
             raise ValueError(f"elites ({self.elites}) must not exceed samples ({self.samples})")
+        if self.knots == 1:
+            raise ValueError("knots: 0 (noise at each step) or at least 2")
         return self
 
 
@@ -100,7 +106,14 @@ class Mpc:
         seeds = self.rng.integers(0, 2**63, size=p.samples, dtype=np.int64)
         executed = Simulate(start=start, offsets=self.plan[:1], sigma=0.0, noise_seed=0)
         samples = [
-            Simulate(start=start, offsets=self.plan, sigma=p.sigma if j else 0.0, noise_seed=int(seed), fixed=1)
+            Simulate(
+                start=start,
+                offsets=self.plan,
+                sigma=p.sigma if j else 0.0,
+                noise_seed=int(seed),
+                fixed=1,
+                knots=p.knots,
+            )
             for j, seed in enumerate(seeds)
         ]
         self.asked = [executed, *samples]

@@ -11,6 +11,7 @@ Needs matplotlib (`pip install 'choreograph[docs]'`).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -21,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from algorithms.mpc import MpcParams  # noqa: E402
 from docs.results import read_run  # noqa: E402
 from orchestrator import motion  # noqa: E402
 from orchestrator.replay import trial_config  # noqa: E402
@@ -58,10 +60,13 @@ def main() -> None:
 def sections(runs: list[dict], out: Path) -> list[str]:
     lines = []
     samcon = [r for r in runs if r["algorithm"] == "samcon"]
+    mpc = [r for r in runs if r["algorithm"] == "mpc"]
     feedback = [r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"]
     ppo = [r for r in runs if r["algorithm"] == "ppo"]
     if samcon:
         lines += _samcon(samcon)
+    if mpc:
+        lines += _mpc(mpc)
     if feedback:
         lines += _feedback(feedback)
     for run in ppo:
@@ -140,6 +145,43 @@ def _samcon(runs: list[dict]) -> list[str]:
             f"| {rows[-1]['best_cost']:.2f} | {', '.join(f'{e:.3f}' for e in zero_mean)}, "
             f"{base.cost:.2f}{fell} | {rows[-1]['elapsed_s']:.0f} s |"
         )
+    return [*lines, ""]
+
+
+def _mpc(runs: list[dict]) -> list[str]:
+    lines = [
+        "## mpc: model-predictive control from the clip's start",
+        "",
+        "The executed steps' tracking errors, means over the steps (30 per second) as in samcon's table;",
+        "success is the share of steps within ProtoMotions' rule (mean distance of the bodies from",
+        "the reference's at most 0.5 m), and compute is the run's wall time per simulated second",
+        "times this machine's 2 cores (coordinator and 2 local workers). Noise: sigma (rad) at each",
+        "step, or at knots over the horizon.",
+        "",
+        "| clip | sweep file | planner | samples x horizon | noise | steps (s) | ended | root (m) | body (m) "
+        "| body rotation (rad) | end effector (m) | success | wall time | core-s per simulated s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        for folder in sorted((run["dir"] / "trials").iterdir()):
+            config = trial_config(folder)
+            task = motion.resolve(config.task)
+            assert isinstance(task, ImitateSpec)
+            params = config.algorithm_params()
+            assert isinstance(params, MpcParams)
+            with np.load(folder / "best_policy.npz") as saved:
+                tracking, fell = saved["tracking"], bool(saved["fell"])
+            wall = json.loads((folder / "metrics.jsonl").read_text().splitlines()[-1])["elapsed_s"]
+            names = ("root_error", "body_error", "body_rotation_error", "end_effector_error")
+            mean = tracking[:, [TRACKING_COLUMNS.index(name) for name in names]].mean(axis=0)
+            seconds = len(tracking) * task_info(task).frame_dt
+            noise = f"{params.sigma:g}" + (f", {params.knots} knots" if params.knots else "")
+            lines.append(
+                f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {params.planner} "
+                f"| {params.samples} x {params.horizon} | {noise} | {len(tracking)} ({seconds:.1f}) "
+                f"| {'fell' if fell else 'no fall'} | {' | '.join(f'{e:.3f}' for e in mean)} "
+                f"| {1.0 - tracking[:, -1].mean():.0%} | {wall:.0f} s | {2 * wall / seconds:.1f} |"
+            )
     return [*lines, ""]
 
 

@@ -103,12 +103,24 @@ def test_the_first_step_of_a_sample_is_the_action_under_way():
     np.testing.assert_array_equal(drawn[1:], free[1:])  # the same noise after it: samcon's unchanged
 
 
+def test_knotted_noise_is_linear_between_knots_spread_over_the_steps_after_the_fixed_ones():
+    offsets = np.zeros((8, 2))
+    drawn = Simulate(start=np.zeros(0), offsets=offsets, sigma=1.0, noise_seed=3, fixed=1, knots=3).sample()
+    knots = np.random.default_rng(3).standard_normal((3, 2))
+    np.testing.assert_array_equal(drawn[0], np.zeros(2))
+    # 7 free steps over knots at 0, 1, 2: steps 1, 4 and 7 are the knots, the others a third of the way
+    np.testing.assert_allclose(drawn[[1, 4, 7]], knots, rtol=1e-12)
+    np.testing.assert_allclose(drawn[2], knots[0] + (knots[1] - knots[0]) / 3, rtol=1e-12)
+    np.testing.assert_allclose(drawn[6], knots[1] + 2 * (knots[2] - knots[1]) / 3, rtol=1e-12)
+
+
 def test_bad_mpc_params_exit_2_naming_the_key(tmp_path):
     cases = {
         "planner": ({"planner": "ilqg"}, "params.planner"),
         "horizon": ({"horizon": 0}, "params.horizon"),
         "elites": ({"planner": "cem", "samples": 4, "elites": 5}, "elites (5) must not exceed samples (4)"),
         "sigma": ({"sigma": -1.0}, "params.sigma"),
+        "knots": ({"knots": 1}, "knots: 0 (noise at each step) or at least 2"),
     }
     for name, (params, expected) in cases.items():
         config = {**MPC, "params": params}

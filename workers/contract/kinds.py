@@ -327,7 +327,9 @@ class Simulated(Result):
 class Simulate(Request):
     """samcon's and mpc's sample: from physics state `start` (empty: the clip's start state), apply
     offsets + sigma * noise for one window of control steps, the noise drawn from `noise_seed`
-    (none on the first `fixed` steps: mpc's action under way), on a tracking task."""
+    (none on the first `fixed` steps: mpc's action under way), on a tracking task. The noise is
+    drawn for each step, or with `knots` at that many knots spread over the steps after the fixed
+    ones and interpolated linearly between them (MJPC's splines)."""
 
     KIND: ClassVar[str] = "simulate"
     RESULT: ClassVar[type[Result]] = Simulated
@@ -337,6 +339,7 @@ class Simulate(Request):
     sigma: float = Field(ge=0)
     noise_seed: int = Seed
     fixed: int = Field(0, ge=0)
+    knots: int = Field(0, ge=0, le=1000)
 
     @model_validator(mode="after")
     def _consistent(self) -> Simulate:
@@ -344,11 +347,23 @@ class Simulate(Request):
             raise ValueError("offsets must be finite, 1 to 1000 steps, and the start state finite")
         if self.fixed > self.offsets.shape[0]:
             raise ValueError(f"fixed ({self.fixed}) must not exceed the window's {self.offsets.shape[0]} steps")
+        if self.knots == 1:
+            raise ValueError("knots: 0 (noise per step) or at least 2")
         return self
 
     def sample(self) -> np.ndarray:
-        noise = np.random.default_rng(self.noise_seed).standard_normal(self.offsets.shape)
-        noise[: self.fixed] = 0.0
+        rng = np.random.default_rng(self.noise_seed)
+        steps, act_dim = self.offsets.shape
+        noise = np.zeros((steps, act_dim))
+        if not self.knots:
+            noise = rng.standard_normal((steps, act_dim))
+            noise[: self.fixed] = 0.0
+        elif steps > self.fixed:
+            at = rng.standard_normal((self.knots, act_dim))
+            where = np.linspace(0.0, self.knots - 1, steps - self.fixed)
+            left = np.minimum(where.astype(int), self.knots - 2)
+            share = (where - left)[:, None]
+            noise[self.fixed :] = (1 - share) * at[left] + share * at[left + 1]
         return self.offsets + self.sigma * noise
 
     def answered_by(self, result: Result) -> str | None:
