@@ -10,7 +10,7 @@ from algorithms.common.interface import TrialShape
 from algorithms.mpc import Mpc, MpcParams
 from orchestrator import sweep
 from orchestrator.motion import ImitateConfig, resolve
-from tests.conftest import read_metrics, run_cli
+from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
 from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, feedback, run_job
 from workers.contract.kinds import WIDTH, Simulate, Simulated
@@ -60,9 +60,11 @@ def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_t
     assert not replayed.ended and pd_alone.ended and len(pd_alone.actions) == 31
     np.testing.assert_array_equal(replayed.tracking, tracking)
     assert replayed.reward == pytest.approx(rows[-1]["best_return"], rel=1e-12)
-    [spec] = [t.policy for t in sweep.load(write(tmp_path, feedback(trial))).trials]
-    assert isinstance(spec, FeedbackPolicy)
-    np.testing.assert_array_equal(np.array(spec.offsets), offsets)
+    shipped = ROOT / "experiments" / "walk-mpc-feedback.yaml"
+    for path, overrides in ((write(tmp_path, feedback(trial)), []), (shipped, [f"policy.a_hat={trial}"])):
+        [spec] = [t.policy for t in sweep.load(path, overrides).trials]
+        assert isinstance(spec, FeedbackPolicy)
+        np.testing.assert_array_equal(np.array(spec.offsets), offsets)
 
 
 def _planned(planner: str, costs: list[float], **params) -> np.ndarray:

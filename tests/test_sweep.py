@@ -136,8 +136,10 @@ def test_cli_exits_2_and_leaves_no_run_directory(sweep_file, tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-# walk-feedback.yaml needs a samcon trial: tests/test_tracking_methods.py checks it with one.
-SHIPPED = sorted(p for p in (ROOT / "experiments").glob("*.yaml") if p.name != "walk-feedback.yaml")
+# walk-feedback.yaml needs a samcon trial and walk-mpc-feedback.yaml an mpc one:
+# tests/test_tracking_methods.py and tests/test_mpc.py check them with one.
+NEEDS_A_TRIAL = ("walk-feedback.yaml", "walk-mpc-feedback.yaml")
+SHIPPED = sorted(p for p in (ROOT / "experiments").glob("*.yaml") if p.name not in NEEDS_A_TRIAL)
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
