@@ -31,6 +31,7 @@ from workers.contract import wire  # noqa: E402
 from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated  # noqa: E402
 from workers.contract.motion import TRACKING_COLUMNS, ImitateSpec  # noqa: E402
 from workers.contract.policies import layout  # noqa: E402
+from workers.contract.policies.feedback import FeedbackPolicy  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
 from workers.simulation.motion.clip import parse  # noqa: E402
 from workers.simulation.tasks import task_info  # noqa: E402
@@ -205,16 +206,17 @@ def clip_duration(task: ImitateSpec) -> float:
 
 def _feedback(runs: list[dict]) -> list[str]:
     lines = [
-        "## A feedback policy around samcon's walk",
+        "## A feedback policy around an open-loop walk (samcon's or mpc's)",
         "",
         f"Episodes start at the clip's start with the root pushed (`perturb_start`, m/s, seeded) and last "
         f"`episode_seconds`; a start survives when no body but the feet touches the ground until then. "
         f"{len(HELD_OUT_SEEDS)} pushed starts the training never saw, for the best policy found and for "
         f"the open-loop sequence alone (M = 0):",
         "",
-        "| sweep file | push (m/s) | episode: clip cycles | M | feedback: survived, walked a cycle, mean length "
-        "| open loop alone: the same | env steps of training | wall time |",
-        "|---|---|---|---|---|---|---|---|",
+        "| sweep file | a_hat: steps (from) | push (m/s) | episode: clip cycles | M "
+        "| feedback: survived, walked a cycle, mean length | open loop alone: the same | env steps of training "
+        "| wall time |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -227,9 +229,11 @@ def _feedback(runs: list[dict]) -> list[str]:
         seconds = info.max_episode_steps * info.frame_dt
         cycles = seconds / clip_duration(task)
         shape = "full" if getattr(policy, "rank", None) is None else f"rank {policy.rank}"
+        assert isinstance(policy, FeedbackPolicy)
+        source = trial_config(Path(policy.a_hat)).algorithm
         lines.append(
-            f"| `experiments/{run['sweep']['name']}.yaml` | {task.perturb_start:g} | {cycles:.1f} ({seconds:.1f} s) "
-            f"| {shape} "
+            f"| `experiments/{run['sweep']['name']}.yaml` | {len(policy.offsets)} ({source}) "
+            f"| {task.perturb_start:g} | {cycles:.1f} ({seconds:.1f} s) | {shape} "
             f"| {closed} | {opened} | {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
         )
