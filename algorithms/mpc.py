@@ -124,7 +124,7 @@ class Mpc:
         if len(results) != len(self.asked):
             raise ValueError(f"expected {len(self.asked)} results, got {len(results)}")
         executed, samples = results[0], results[1:]
-        costs = np.array([self._cost(r) for r in samples])
+        costs = np.array([self._cost(q, r) for q, r in zip(self.asked[1:], samples)])
         chosen = self._next_plan(costs, [self._actions(q, r) for q, r in zip(self.asked[1:], samples)])
         done = self.done
         self.done = _Executed(
@@ -150,9 +150,9 @@ class Mpc:
         )
         return Told(metrics, ("best",))  # the executed trajectory grew by a step
 
-    def _cost(self, r: Simulated) -> float:
+    def _cost(self, request: Simulate, r: Simulated) -> float:
         p = self.params
-        lost = len(self.plan) - len(r.actions) if r.ended else 0
+        lost = len(request.offsets) - len(r.actions) if r.ended else 0
         errors = r.tracking[:, list(ERRORS.values())].sum(axis=0)
         weighted = p.root_cost * errors[0] + p.body_cost * errors[1] + p.end_effector_cost * errors[2]
         return r.cost - lost + float(weighted) + p.fall_cost * lost  # r.cost counts a lost step as 1

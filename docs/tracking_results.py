@@ -156,15 +156,17 @@ def _mpc(runs: list[dict]) -> list[str]:
         "The executed steps' tracking errors, means over the steps (30 per second) as in samcon's table;",
         "success is the share of steps within ProtoMotions' rule (mean distance of the bodies from",
         "the reference's at most 0.5 m), and compute is the run's wall time per simulated second",
-        "times this machine's 2 cores (coordinator and 2 local workers). Noise: sigma (rad) at each",
-        "step, or at knots over the horizon.",
+        "times this machine's 2 cores (coordinator and 2 local workers), for a run of one trial (the",
+        "trials of a sweep share the workers). Noise: sigma (rad) at each step, or at knots over the",
+        "horizon.",
         "",
         "| clip | sweep file | planner | samples x horizon | noise | steps (s) | ended | root (m) | body (m) "
         "| body rotation (rad) | end effector (m) | success | wall time | core-s per simulated s |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
-        for folder in sorted((run["dir"] / "trials").iterdir()):
+        folders = sorted((run["dir"] / "trials").iterdir())
+        for folder in folders:
             config = trial_config(folder)
             task = motion.resolve(config.task)
             assert isinstance(task, ImitateSpec)
@@ -177,11 +179,12 @@ def _mpc(runs: list[dict]) -> list[str]:
             mean = tracking[:, [TRACKING_COLUMNS.index(name) for name in names]].mean(axis=0)
             seconds = len(tracking) * task_info(task).frame_dt
             noise = f"{params.sigma:g}" + (f", {params.knots} knots" if params.knots else "")
+            compute = f"{2 * wall / seconds:.1f}" if len(folders) == 1 else f"({len(folders)} trials at once)"
             lines.append(
                 f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {params.planner} "
                 f"| {params.samples} x {params.horizon} | {noise} | {len(tracking)} ({seconds:.1f}) "
                 f"| {'fell' if fell else 'no fall'} | {' | '.join(f'{e:.3f}' for e in mean)} "
-                f"| {1.0 - tracking[:, -1].mean():.0%} | {wall:.0f} s | {2 * wall / seconds:.1f} |"
+                f"| {1.0 - tracking[:, -1].mean():.0%} | {wall:.0f} s | {compute} |"
             )
     return [*lines, ""]
 
