@@ -36,7 +36,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
-from algorithms.common.tracking import tracking_means
+from algorithms.common.tracking import open_loop, tracking_means
 from workers.contract.kinds import WIDTH, Simulate, Simulated
 from workers.contract.motion import TRACKING_COLUMNS
 from workers.contract.policies.open_loop import OpenLoopPolicy
@@ -174,13 +174,8 @@ class Mpc:
         return np.mean([actions[i] for i in elites], axis=0)
 
     def _policy(self) -> Policy:
-        """The executed actions as an open-loop sequence (zeros where none ran yet)."""
         done = self.done
-        offsets = np.zeros((self.steps, self.shape.act_dim))
-        offsets[: len(done.actions)] = done.actions
-        obs_dim = self.shape.obs_dim
-        extras: dict[str, np.ndarray | np.generic] = {"tracking": done.tracking.copy(), "fell": np.bool_(done.fell)}
-        return Policy(offsets.ravel(), np.zeros(obs_dim), np.ones(obs_dim), done.reward, extras)
+        return open_loop(self.shape, self.steps, done.actions, done.tracking, done.fell, done.reward)
 
     def stop(self) -> str | None:
         if self.done.fell:

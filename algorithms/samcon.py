@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, reported
-from algorithms.common.tracking import tracking_means
+from algorithms.common.tracking import open_loop, tracking_means
 from workers.contract.kinds import WIDTH, Simulate, Simulated
 from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.contract.wire import Result
@@ -127,12 +127,7 @@ class Samcon:
         return Told(metrics, ("best",))  # the best path grew by a window
 
     def _policy(self, path: _Path) -> Policy:
-        """The path's offsets as an open-loop sequence (zeros where it has none yet)."""
-        offsets = np.zeros((self.steps, self.shape.act_dim))
-        offsets[: len(path.actions)] = path.actions
-        obs_dim = self.shape.obs_dim
-        extras: dict[str, np.ndarray | np.generic] = {"tracking": path.tracking.copy(), "fell": np.bool_(path.ended)}
-        return Policy(offsets.ravel(), np.zeros(obs_dim), np.ones(obs_dim), path.reward, extras)
+        return open_loop(self.shape, self.steps, path.actions, path.tracking, path.ended, path.reward)
 
     def stop(self) -> str | None:
         if len(self.paths[0].actions) >= self.steps:
