@@ -157,12 +157,13 @@ def _mpc(runs: list[dict]) -> list[str]:
         "success is the share of steps within ProtoMotions' rule (mean distance of the bodies from",
         "the reference's at most 0.5 m), and compute is the run's wall time per simulated second",
         "times this machine's 2 cores (coordinator and 2 local workers), for a run of one trial (the",
-        "trials of a sweep share the workers). Noise: sigma (rad) at each step, or at knots over the",
+        "trials of a sweep share the workers); with the mean cost per step (1 - reward), the two",
+        "figures MJPC's testspeed reports. Noise: sigma (rad) at each step, or at knots over the",
         "horizon.",
         "",
         "| clip | sweep file | planner | samples x horizon | noise | steps (s) | ended | root (m) | body (m) "
-        "| body rotation (rad) | end effector (m) | success | wall time | core-s per simulated s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| body rotation (rad) | end effector (m) | success | cost per step | wall time | core-s per simulated s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folders = sorted((run["dir"] / "trials").iterdir())
@@ -174,7 +175,8 @@ def _mpc(runs: list[dict]) -> list[str]:
             assert isinstance(params, MpcParams)
             with np.load(folder / "best_policy.npz") as saved:
                 tracking, fell = saved["tracking"], bool(saved["fell"])
-            wall = json.loads((folder / "metrics.jsonl").read_text().splitlines()[-1])["elapsed_s"]
+            last = json.loads((folder / "metrics.jsonl").read_text().splitlines()[-1])
+            wall, cost = last["elapsed_s"], 1.0 - last["best_return"] / len(tracking)
             names = ("root_error", "body_error", "body_rotation_error", "end_effector_error")
             mean = tracking[:, [TRACKING_COLUMNS.index(name) for name in names]].mean(axis=0)
             seconds = len(tracking) * task_info(task).frame_dt
@@ -184,7 +186,7 @@ def _mpc(runs: list[dict]) -> list[str]:
                 f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {params.planner} "
                 f"| {params.samples} x {params.horizon} | {noise} | {len(tracking)} ({seconds:.1f}) "
                 f"| {'fell' if fell else 'no fall'} | {' | '.join(f'{e:.3f}' for e in mean)} "
-                f"| {1.0 - tracking[:, -1].mean():.0%} | {wall:.0f} s | {compute} |"
+                f"| {1.0 - tracking[:, -1].mean():.0%} | {cost:.3f} | {wall:.0f} s | {compute} |"
             )
     return [*lines, ""]
 
