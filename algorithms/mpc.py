@@ -10,10 +10,10 @@ is deterministic, and all of them pass through it. All are `simulate` jobs, the 
 in them as in samcon's. A sample's cost is the sum over its steps of 1 - reward plus
 `root_cost` x root error, `body_cost` x body error and `end_effector_cost` x end-effector error
 (metres), and `fall_cost` for each step of the window a fall took from it. The noise is drawn per
-step, or with `knots` at that many knots over the horizon, linear between them (MJPC's splines). The planner makes the
-next plan from the samples:
+step, or with `knots` at that many knots over the horizon, linear between them (MJPC's splines).
+The planner makes the next plan from the samples:
 
-- `predictive_sampling` (MJPC's, with a knot per control step): the lowest-cost sample's actions.
+- `predictive_sampling` (MJPC's): the lowest-cost sample's actions.
 - `mppi` (Williams et al. 2017): the samples' actions weighted by exp(-(cost - lowest) / temperature).
 - `cem`: the mean of the `elites` lowest-cost samples' actions (the spread stays `sigma`).
 
