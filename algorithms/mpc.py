@@ -1,8 +1,9 @@
-"""Model-predictive control of a tracking task: at every control step, plan `horizon` steps ahead by
+"""Model-predictive control of a tracking task: at every control step, plan `horizon` seconds ahead by
 sampling, apply the plan's first action, and plan again from where it leads.
 
 Each iteration is one control step k. The action a_k that step applies was chosen by the last
-iteration (zero at the clip's start); the plan holds the `horizon` actions after it. A worker
+iteration (zero at the clip's start); the plan holds the actions of the `horizon` seconds after it
+(rounded to control steps, at least one). A worker
 applies a_k from the state s_k (empty: the clip's start), the executed step; `samples` others
 simulate a_k and then the plan plus noise of standard deviation `sigma` (the first of them the plan
 itself, noise-free) from s_k too, so that they plan from s_{k+1} without waiting for it: physics
@@ -50,7 +51,7 @@ class MpcParams(BaseModel):
     planner: Literal["predictive_sampling", "mppi", "cem"] = Field(
         "predictive_sampling", description="how the samples make the next plan: the best, a weighted mean, elites"
     )
-    horizon: int = Field(15, ge=1, le=999, description="control steps planned ahead (15: 0.5 s at 30 Hz)")
+    horizon: float = Field(0.5, gt=0, le=30, description="seconds planned ahead (at least one control step)")
     samples: int = Field(32, ge=2, le=10_000, description="samples simulated per control step")
     sigma: float = Field(0.1, gt=0, description="standard deviation (rad) of the samples' offsets around the plan")
     knots: int = Field(
@@ -96,7 +97,8 @@ class Mpc:
         self.params, self.shape = params, shape
         self.steps = shape.policy.steps
         self.rng = np.random.default_rng(shape.seed)
-        self.plan = np.zeros((params.horizon + 1, shape.act_dim))  # a_k, then the horizon after it
+        self.horizon = max(1, round(params.horizon / shape.frame_dt))  # control steps
+        self.plan = np.zeros((self.horizon + 1, shape.act_dim))  # a_k, then the horizon after it
         self.done = _Executed(np.zeros(0), np.zeros((0, shape.act_dim)), np.zeros((0, WIDTH)), 0.0)
         self.asked: list[Simulate] = []
         self.best_policy: Policy | None = None

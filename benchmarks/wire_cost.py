@@ -40,7 +40,15 @@ REPEATS, ROUNDS = 7, 200
 def shape(policy: PolicySpec) -> TrialShape:
     info = task_info(TASK)
     return TrialShape(
-        info.obs_dim, info.act_dim, policy, num_params(policy, info.obs_dim, info.act_dim), 0, None, None, None
+        info.obs_dim,
+        info.act_dim,
+        policy,
+        num_params(policy, info.obs_dim, info.act_dim),
+        0,
+        None,
+        None,
+        None,
+        info.frame_dt,
     )
 
 

@@ -184,7 +184,7 @@ def _mpc(runs: list[dict]) -> list[str]:
             compute = f"{2 * wall / seconds:.1f}" if len(folders) == 1 else f"({len(folders)} trials at once)"
             lines.append(
                 f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {params.planner} "
-                f"| {params.samples} x {params.horizon} | {noise} | {len(tracking)} ({seconds:.1f}) "
+                f"| {params.samples} x {params.horizon:g} s | {noise} | {len(tracking)} ({seconds:.1f}) "
                 f"| {'fell' if fell else 'no fall'} | {' | '.join(f'{e:.3f}' for e in mean)} "
                 f"| {1.0 - tracking[:, -1].mean():.0%} | {cost:.3f} | {wall:.0f} s | {compute} |"
             )

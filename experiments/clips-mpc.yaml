@@ -7,7 +7,7 @@ task: {imitate: run, reference_init: false}
 policy: {type: open_loop, steps: 300}
 seeds: [0]
 budget: {iterations: 300}
-params: {planner: predictive_sampling, horizon: 15, samples: 32, root_cost: 1.0}
+params: {planner: predictive_sampling, horizon: 0.5, samples: 32, root_cost: 1.0}
 sweep:
   zip:
     task.imitate: [run, jump, spinkick, cartwheel, backflip]

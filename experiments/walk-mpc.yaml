@@ -9,6 +9,6 @@ task: {imitate: walk, reference_init: false}
 policy: {type: open_loop, steps: 300}
 seeds: [0]
 budget: {iterations: 300}
-params: {planner: predictive_sampling, horizon: 15, samples: 32, sigma: 0.1, root_cost: 1.0, end_effector_cost: 1.0}
+params: {planner: predictive_sampling, horizon: 0.5, samples: 32, sigma: 0.1, root_cost: 1.0, end_effector_cost: 1.0}
 dashboard: {motion_every: 50}
 checkpoint: {every: 10}

@@ -44,6 +44,7 @@ def trial_shape(spec: TrialSpec) -> TrialShape:
         episodes=config.budget.episodes,
         env_steps=config.budget.env_steps,
         iterations=config.budget.iterations,
+        frame_dt=info.frame_dt,
     )
 
 

@@ -29,7 +29,7 @@ ARS = {
 
 
 def shape(obs_dim: int = 4, n_params: int = 5) -> TrialShape:
-    return TrialShape(obs_dim, 1, LinearPolicy(), n_params, 0, None, None, None)
+    return TrialShape(obs_dim, 1, LinearPolicy(), n_params, 0, None, None, None, 0.04)
 
 
 def test_a_job_carries_seeds_not_vectors():

@@ -25,7 +25,7 @@ MPC = {
     "policy": {"type": "open_loop", "steps": 12},
     "seeds": [0],
     "budget": {"iterations": 100},
-    "params": {"horizon": 5, "samples": 6, "elites": 3},
+    "params": {"horizon": 0.2, "samples": 6, "elites": 3},  # 6 control steps
     "checkpoint": {"every": 3},
 }
 
@@ -39,9 +39,10 @@ def test_every_planner_gives_the_same_numbers_on_one_worker_and_on_two_killed_an
 
 def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_the_logged_errors(tmp_path):
     """Zero offsets (PD towards the reference alone) fall at step 31 of walk; mpc runs 45 steps on
-    16 samples of 10 steps. Replayed from the clip's start in one window, the executed actions give
-    the tracking rows logged step by step, bit for bit, and a feedback policy takes them as a_hat."""
-    config = {**MPC, "policy": {"type": "open_loop", "steps": 45}, "params": {"horizon": 10, "samples": 16}}
+    16 samples of 0.34 s (10 steps). Replayed from the clip's start in one window, the executed
+    actions give the tracking rows logged step by step, bit for bit, and a feedback policy takes
+    them as a_hat."""
+    config = {**MPC, "policy": {"type": "open_loop", "steps": 45}, "params": {"horizon": 0.34, "samples": 16}}
     run_dir = tmp_path / "run"
     result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(run_dir))
     assert result.returncode == 0 and "the sequence is complete" in result.stdout, result.stdout + result.stderr
@@ -69,8 +70,8 @@ def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_t
 
 def _planned(planner: str, costs: list[float], **params) -> np.ndarray:
     """The plan `planner` makes of samples whose actions are all equal to their cost."""
-    shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None)
-    mpc = Mpc(MpcParams(planner=planner, horizon=2, samples=len(costs), root_cost=0.0, **params), shape)
+    shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=0.5)
+    mpc = Mpc(MpcParams(planner=planner, horizon=1.0, samples=len(costs), root_cost=0.0, **params), shape)
     mpc.ask()
 
     def window(cost: float) -> Simulated:
@@ -95,6 +96,13 @@ def test_the_planners_make_the_next_plan_of_the_best_a_weighted_mean_and_the_eli
     mppi = float(weights @ np.array(costs) / weights.sum())
     np.testing.assert_allclose(_planned("mppi", costs, temperature=0.5)[:2], np.full((2, 2), mppi), rtol=1e-12)
     np.testing.assert_allclose(_planned("mppi", costs, temperature=1e-6)[:2], np.full((2, 2), 0.2), rtol=1e-9)
+
+
+def test_the_horizon_is_in_seconds_whatever_the_control_rate():
+    for frame_dt, steps in ((1 / 30, 15), (1 / 60, 30), (0.2, 2), (2.0, 1)):
+        shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=frame_dt)
+        [executed, first, *_] = Mpc(MpcParams(horizon=0.5), shape).ask()
+        assert len(executed.offsets) == 1 and len(first.offsets) == steps + 1  # the step under way, then the horizon
 
 
 def test_the_first_step_of_a_sample_is_the_action_under_way():

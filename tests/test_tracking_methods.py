@@ -359,6 +359,7 @@ def test_samcon_keeps_the_cheapest_paths_and_those_that_fell_only_when_nothing_e
         episodes=None,
         env_steps=None,
         iterations=None,
+        frame_dt=1 / 30,
     )
     samcon = Samcon(SamconParams(window=3, samples=4, keep=2, sigma=0.1), shape)
 

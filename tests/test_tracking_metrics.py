@@ -102,7 +102,17 @@ def test_the_means_are_over_every_episode_of_the_iteration_and_not_ppo_s_evaluat
     info = task_info(task)
     spec = algorithms.get(name)
     n_params = num_params(policy, info.obs_dim, info.act_dim)
-    shape = TrialShape(info.obs_dim, info.act_dim, policy, n_params, 0, episodes=None, env_steps=None, iterations=2)
+    shape = TrialShape(
+        info.obs_dim,
+        info.act_dim,
+        policy,
+        n_params,
+        0,
+        episodes=None,
+        env_steps=None,
+        iterations=2,
+        frame_dt=info.frame_dt,
+    )
     results, tracking = _iteration(spec.build(spec.params.model_validate(params), shape), task, policy)
     if name == "ars":
         results = [side for r in results for side in (r.plus, r.minus)]  # both sides of every direction

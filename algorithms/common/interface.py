@@ -134,6 +134,7 @@ class TrialShape:
     episodes: int | None  # budget
     env_steps: int | None  # budget
     iterations: int | None  # budget
+    frame_dt: float  # seconds a control step lasts
 
 
 P = TypeVar("P", bound=BaseModel)
