@@ -61,6 +61,9 @@ def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_t
     assert not replayed.ended and pd_alone.ended and len(pd_alone.actions) == 31
     np.testing.assert_array_equal(replayed.tracking, tracking)
     assert replayed.reward == pytest.approx(rows[-1]["best_return"], rel=1e-12)
+    shown = run_cli("replay", str(run_dir), "--trial", "c0-s0", "--save", str(tmp_path / "replay.rrd"))
+    assert shown.returncode == 0, shown.stdout + shown.stderr
+    assert f"45 steps, return {rows[-1]['best_return']:.1f}" in shown.stdout, shown.stdout
     shipped = ROOT / "experiments" / "walk-mpc-feedback.yaml"
     for path, overrides in ((write(tmp_path, feedback(trial)), []), (shipped, [f"policy.a_hat={trial}"])):
         [spec] = [t.policy for t in sweep.load(path, overrides).trials]
