@@ -163,6 +163,8 @@ class Mpc:
         """The sample's actions over the whole window: those applied, then those a fall or the
         clip's end cut off, as drawn (`Simulate.sample` draws the same noise again)."""
         applied = len(result.actions)
+        if applied == len(request.offsets):
+            return result.actions
         return np.vstack([result.actions, request.sample()[applied:]])
 
     def _next_plan(self, costs: np.ndarray, actions: list[np.ndarray]) -> np.ndarray:

@@ -36,6 +36,9 @@ from workers.simulation.handlers import JobRunner  # noqa: E402
 from workers.simulation.motion.clip import parse  # noqa: E402
 from workers.simulation.tasks import task_info  # noqa: E402
 
+# The errors the samcon and mpc tables show, as columns of tracking rows.
+SHOWN_ERRORS = ("root_error", "body_error", "body_rotation_error", "end_effector_error")
+SHOWN = [TRACKING_COLUMNS.index(name) for name in SHOWN_ERRORS]
 HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's generator in practice
 MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)
 
@@ -136,9 +139,7 @@ def _samcon(runs: list[dict]) -> list[str]:
         assert isinstance(base, Simulated)
         rows = run["trials"][0]
         params = run["sweep"]["params"]
-        names = ("root_error", "body_error", "body_rotation_error", "end_effector_error")
-        shown = [TRACKING_COLUMNS.index(name) for name in names]
-        mean, zero_mean = tracking[:, shown].mean(axis=0), base.tracking[:, shown].mean(axis=0)
+        mean, zero_mean = tracking[:, SHOWN].mean(axis=0), base.tracking[:, SHOWN].mean(axis=0)
         fell = f" (fell at step {len(base.tracking)})" if base.ended else ""
         lines.append(
             f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {steps} ({steps * dt:.2f}) "
@@ -177,8 +178,7 @@ def _mpc(runs: list[dict]) -> list[str]:
                 tracking, fell = saved["tracking"], bool(saved["fell"])
             last = json.loads((folder / "metrics.jsonl").read_text().splitlines()[-1])
             wall, cost = last["elapsed_s"], 1.0 - last["best_return"] / len(tracking)
-            names = ("root_error", "body_error", "body_rotation_error", "end_effector_error")
-            mean = tracking[:, [TRACKING_COLUMNS.index(name) for name in names]].mean(axis=0)
+            mean = tracking[:, SHOWN].mean(axis=0)
             seconds = len(tracking) * task_info(task).frame_dt
             noise = f"{params.sigma:g}" + (f", {params.knots} knots" if params.knots else "")
             compute = f"{2 * wall / seconds:.1f}" if len(folders) == 1 else f"({len(folders)} trials at once)"
