@@ -28,9 +28,10 @@ from tests.test_collect import collect_job
 from tests.test_tracking_methods import WALK
 from workers.contract import environment, wire
 from workers.contract.environment import Environment, Probe
-from workers.contract.kinds import Evaluate, Linearize, Perturb, Ping, Record, Simulate
+from workers.contract.kinds import Evaluate, Follow, Linearize, Perturb, Ping, Record, Simulate
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.open_loop import OpenLoopPolicy
+from workers.contract.policies.time_varying import TimeVaryingPolicy
 from workers.simulation.environment import describe
 from workers.simulation.handlers import JobRunner
 
@@ -77,6 +78,21 @@ def _messages() -> dict[str, tuple[bytes, object]]:
             task="InvertedPendulum-v5",
             policy=linear,
             requests=tuple(Linearize(start=np.zeros(0), action=np.full(1, a)) for a in (0.0, 1.0)),
+        ),
+        "follow": wire.Job(
+            job_id="t/i0/7",
+            task="InvertedPendulum-v5",
+            policy=TimeVaryingPolicy(steps=3, nq=2, nv=2, na=0),
+            requests=tuple(
+                Follow(
+                    start=np.zeros(0),
+                    seed=3,
+                    actions=np.full((3, 1), a),
+                    gains=np.zeros((3, 1, 4)),
+                    states=np.zeros((3, 4)),
+                )
+                for a in (0.0, 0.5)
+            ),
         ),
     }
     assert set(jobs) == set(wire.REQUESTS), "every request kind is fuzzed"  # a new kind joins here

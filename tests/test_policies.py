@@ -48,7 +48,7 @@ POLICY = PolicyType(
 
 
 def test_the_registry_holds_every_type_and_their_layouts():
-    assert set(TYPES) == {"linear", "mlp", "open_loop", "feedback", "state_feedback"}
+    assert set(TYPES) == {"linear", "mlp", "open_loop", "feedback", "state_feedback", "time_varying"}
     assert [name for name, _ in TYPES.items() if TYPES[name].needs_reference] == ["feedback", "open_loop"]
     spec = MlpPolicy(hidden=[5])
     assert layout(spec, 3, 2) == [("weights0", (5, 3)), ("bias0", (5,)), ("weights1", (2, 5)), ("bias1", (2,))]

@@ -422,6 +422,71 @@ class Linearize(Request):
         return None
 
 
+class Followed(Result):
+    """A trajectory followed: the states it passed through (MuJoCo's integration state, to start
+    linearizations from, and (qpos, qvel, act)), the actions applied, each state less its target in
+    the tangent space (what iLQR's costs weigh), the return up to the first termination and the
+    steps until it, whether the physics diverged, and on a tracking task the tracking row of each step."""
+
+    states: Matrix  # (steps + 1, integration state) from the start on
+    points: Matrix  # (steps + 1, nq + nv + na)
+    actions: Matrix  # (steps, act_dim) clipped to the action bounds
+    residuals: Matrix  # (steps + 1, 2 nv + na)
+    reward: float
+    length: int = Field(ge=1)  # steps up to the first termination (all of them without one)
+    diverged: bool  # the physics failed: the rows after it repeat the last finite state
+    tracking: Matrix  # (steps or 0, WIDTH)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Followed:
+        steps = self.actions.shape[0]
+        if steps < 1 or any(len(m) != steps + 1 for m in (self.states, self.points, self.residuals)):
+            raise ValueError("states, points and residuals need one row more than actions, which need one")
+        if self.length > steps:
+            raise ValueError(f"length {self.length} exceeds the {steps} steps")
+        check_tracking(self.tracking, (steps, 0), "tracking")
+        if not all_finite(self.states, self.points, self.actions, self.residuals, np.array(self.reward)):
+            raise ValueError("a followed trajectory's numbers must be finite")
+        return self
+
+
+class Follow(Request):
+    """iLQR's rollout: from physics state `start` (empty: the task's reset from `seed`, a tracking
+    task's clip start), apply actions[t] + gains[t] @ (x_t - states[t]) at step t, clipped to the
+    action bounds (no gains: the actions as they are), and keep going past a termination (its
+    quadratic costs judge the whole trajectory)."""
+
+    KIND: ClassVar[str] = "follow"
+    RESULT: ClassVar[type[Result]] = Followed
+    SHARED: ClassVar[tuple[str, ...]] = ("start", "seed", "gains", "states")  # a line search's candidates'
+    start: Vector
+    seed: int = Field(0, ge=0, lt=2**31)
+    actions: Matrix  # (steps, act_dim)
+    gains: Tensor3  # (steps, act_dim, 2 nv + na), or (0, 0, 0)
+    states: Matrix  # (steps, nq + nv + na), or (0, 0): the trajectory the gains act around
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Follow:
+        steps, act_dim = self.actions.shape
+        if not 1 <= steps <= 10_000:
+            raise ValueError("1 to 10,000 steps of actions")
+        if self.gains.shape[0] != self.states.shape[0] or self.gains.shape[0] not in (0, steps):
+            raise ValueError(f"gains and states need {steps} rows each, or none")
+        if len(self.gains) and self.gains.shape[1] != act_dim:
+            raise ValueError(f"gains need {act_dim} rows per step")
+        if not all_finite(self.actions):
+            raise ValueError("actions must be finite")
+        return self
+
+    def check_shared(self) -> None:
+        if not all_finite(self.start, self.gains, self.states):
+            raise ValueError("the start state, gains and states must be finite")
+
+    def answered_by(self, result: Result) -> str | None:
+        assert isinstance(result, Followed)
+        return None if result.actions.shape == self.actions.shape else f"actions {result.actions.shape}"
+
+
 class Pong(Result):
     """A ping's answer: nothing but the fact that it came back."""
 

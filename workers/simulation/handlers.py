@@ -23,6 +23,8 @@ from workers.contract.kinds import (
     Collected,
     Evaluate,
     Evaluated,
+    Follow,
+    Followed,
     Linearize,
     Linearized,
     Perturb,
@@ -37,6 +39,7 @@ from workers.contract.policies import PolicySpec, num_params, policy_type, unfla
 from workers.contract.policies.base import Acting, Actor
 from workers.contract.tasks import TaskSpec
 from workers.simulation.collect import run_slot, state_size
+from workers.simulation.follow import follow
 from workers.simulation.linearize import linearize
 from workers.simulation.rollout import evaluate, record_episode
 from workers.simulation.samcon import simulate_window
@@ -153,6 +156,19 @@ def _linearize(task: Task, spec: PolicySpec, requests: Sequence[Linearize]) -> l
         raise ValueError(f"{task.task_id} needs actions of {task.info.act_dim}")
     check_states(task, [r.start for r in requests if len(r.start)])
     return [linearize(task, r) for r in requests]
+
+
+@handles(Follow)
+def _follow(task: Task, spec: PolicySpec, requests: Sequence[Follow]) -> list[Followed]:
+    first, info = requests[0], task.info  # start, gains and states are shared by the job's requests
+    size = info.state
+    tangent, point = 2 * size.nv + size.na, size.nq + size.nv + size.na
+    if any(r.actions.shape[1] != info.act_dim for r in requests):
+        raise ValueError(f"{task.task_id} needs actions of {info.act_dim}")
+    if len(first.gains) and (first.gains.shape[2] != tangent or first.states.shape[1] != point):
+        raise ValueError(f"{task.task_id} needs gains on {tangent} tangent entries and states of nq + nv + na")
+    check_states(task, [first.start] if len(first.start) else [])
+    return [follow(task, r) for r in requests]
 
 
 @handles(Ping)

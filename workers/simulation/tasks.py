@@ -108,6 +108,21 @@ class Task:
         mujoco.mj_differentiatePos(model, dq, 1.0, point[:nq], data.qpos)
         return np.concatenate([dq, data.qvel - point[nq : nq + nv], data.act - point[nq + nv :]])
 
+    def control_step(self) -> int:
+        """Control steps since the episode's reset (a tracking task's: since the clip's start)."""
+        if self.reference is not None:
+            return self.reference.control_step()
+        return int(self.env.data.time / self.info.frame_dt + 0.5)
+
+    def target(self) -> np.ndarray:
+        """The (qpos, qvel, act) a trajectory optimizer drives the state towards now: a tracking
+        task's reference state, else the model's reference configuration at rest."""
+        model = self.env.model
+        if self.reference is not None:
+            ghost = self.reference.ghost
+            return np.concatenate([ghost.qpos, ghost.qvel, np.zeros(model.na)])
+        return np.concatenate([model.qpos0, np.zeros(model.nv + model.na)])
+
     def controls(self, action: np.ndarray) -> np.ndarray:
         """The actuator controls a step from the state now applies for `action` (a tracking task's:
         the reference's PD targets plus the action)."""

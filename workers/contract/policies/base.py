@@ -60,6 +60,9 @@ class Physics(Protocol):
     def deviation_from(self, point: np.ndarray) -> np.ndarray:
         """The state now less `point` (qpos, qvel, act) in MuJoCo's tangent space (2 nv + na)."""
 
+    def control_step(self) -> int:
+        """Control steps since the episode's reset (a tracking task's: since the clip's start)."""
+
 
 @dataclass(frozen=True)
 class StateSize:

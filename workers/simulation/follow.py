@@ -1,0 +1,71 @@
+"""iLQR's rollout: a trajectory under time-varying linear feedback, each state measured against the
+task's target."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from workers.contract.kinds import WIDTH, Follow, Followed
+from workers.contract.motion import FROM_CLIP_START
+from workers.simulation.collect import STATE_SPEC, state_size
+from workers.simulation.tasks import Task
+
+
+def follow(task: Task, request: Follow) -> Followed:
+    env, info, reference = task.env, task.info, task.reference
+    model, data = env.model, env.data
+    if len(request.start):
+        mujoco.mj_setState(model, data, request.start, STATE_SPEC)
+        mujoco.mj_forward(model, data)
+        if reference is not None:  # the ghost and the errors of the state it starts in
+            reference.set_reference(reference.ghost, data.time)
+            reference.reward()
+    else:
+        env.reset(seed=request.seed, options=None if reference is None else FROM_CLIP_START)
+    steps = len(request.actions)
+    states, points = np.empty((steps + 1, state_size(task))), np.empty((steps + 1, model.nq + model.nv + model.na))
+    residuals = np.empty((steps + 1, 2 * model.nv + model.na))
+    actions = np.empty_like(request.actions)
+    tracking = np.zeros((steps if reference is not None else 0, WIDTH))
+    reward, length, diverged = 0.0, steps, False
+
+    def measure(t: int) -> None:
+        mujoco.mj_getState(model, data, states[t], STATE_SPEC)
+        points[t] = np.concatenate([data.qpos, data.qvel, data.act])
+        residuals[t] = task.deviation_from(task.target())
+
+    measure(0)
+    for t in range(steps):
+        action = request.actions[t]
+        if len(request.gains):
+            action = action + request.gains[t] @ task.deviation_from(request.states[t])
+        actions[t] = np.clip(action, info.act_low, info.act_high)
+        _, r, terminated, truncated, _ = task.step(actions[t])
+        if not np.isfinite(data.qpos).all() or not np.isfinite(data.qvel).all():
+            # the rest of the trajectory stays where it was last finite; its cost is infinite
+            diverged, length = True, min(length, t + 1)
+            states[t + 1 :], points[t + 1 :], residuals[t + 1 :], actions[t + 1 :] = (
+                states[t],
+                points[t],
+                residuals[t],
+                actions[t],
+            )
+            break
+        if reference is not None:
+            tracking[t] = reference.tracking
+        if length == steps:
+            reward += float(r)
+            if terminated or truncated:
+                length = t + 1
+        measure(t + 1)
+    return Followed(
+        states=states,
+        points=points,
+        actions=actions,
+        residuals=residuals,
+        reward=reward,
+        length=length,
+        diverged=diverged,
+        tracking=tracking,
+    )
