@@ -41,6 +41,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
+from algorithms.common.lq import Backward, Regularization, regularized_backward_pass, trajectory_cost
 from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import Follow, Followed, Linearize, Linearized
 from workers.contract.policies import pack
@@ -74,60 +75,6 @@ class IlqrMetrics(Metrics):
     accepted: int = reported("accepted iLQR iterations so far")
 
 
-def trajectory_cost(residuals: np.ndarray, actions: np.ndarray, q: np.ndarray, r: np.ndarray, qf: np.ndarray) -> float:
-    running = 0.5 * np.einsum("ti,i,ti->", residuals[:-1], q, residuals[:-1])
-    effort = 0.5 * np.einsum("ti,i,ti->", actions, r, actions)
-    return float(running + effort + 0.5 * residuals[-1] @ (qf * residuals[-1]))
-
-
-@dataclass(frozen=True)
-class Backward:
-    k: np.ndarray  # (N, nu) feedforward
-    K: np.ndarray  # (N, nu, n) feedback
-    dV: tuple[float, float]  # the expected change's terms: alpha dV_1 + alpha^2 dV_2
-
-
-def backward_pass(
-    A: np.ndarray,
-    B: np.ndarray,
-    residuals: np.ndarray,
-    actions: np.ndarray,
-    q: np.ndarray,
-    r: np.ndarray,
-    qf: np.ndarray,
-    mu: float,
-) -> Backward | None:
-    """Tassa et al. 2012's backward pass (their eq. 10 and 11) on Gauss-Newton's cost derivatives;
-    None where a regularized Q_uu is not positive definite."""
-    steps, nu, n = B.shape[0], B.shape[2], A.shape[1]
-    V_x, V_xx = qf * residuals[-1], np.diag(qf)
-    k, K = np.empty((steps, nu)), np.empty((steps, nu, n))
-    dV1 = dV2 = 0.0
-    for t in reversed(range(steps)):
-        At, Bt = A[t], B[t]
-        Q_x = q * residuals[t] + At.T @ V_x
-        Q_u = r * actions[t] + Bt.T @ V_x
-        Q_xx = np.diag(q) + At.T @ V_xx @ At
-        Q_uu = np.diag(r) + Bt.T @ V_xx @ Bt
-        Q_ux = Bt.T @ V_xx @ At
-        V_reg = V_xx + mu * np.eye(n)
-        Q_uu_reg = np.diag(r) + Bt.T @ V_reg @ Bt
-        Q_ux_reg = Bt.T @ V_reg @ At
-        try:
-            L = np.linalg.cholesky(Q_uu_reg)
-        except np.linalg.LinAlgError:
-            return None
-        solve = np.linalg.solve  # through the Cholesky factor: L L' x = b
-        kK = -solve(L.T, solve(L, np.column_stack([Q_u, Q_ux_reg])))
-        k[t], K[t] = kK[:, 0], kK[:, 1:]
-        dV1 += float(k[t] @ Q_u)
-        dV2 += float(0.5 * k[t] @ Q_uu @ k[t])
-        V_x = Q_x + K[t].T @ Q_uu @ k[t] + K[t].T @ Q_u + Q_ux.T @ k[t]
-        V_xx = Q_xx + K[t].T @ Q_uu @ K[t] + K[t].T @ Q_ux + Q_ux.T @ K[t]
-        V_xx = 0.5 * (V_xx + V_xx.T)
-    return Backward(k, K, (dV1, dV2))
-
-
 @dataclass
 class _Trajectory:
     states: np.ndarray  # (N + 1, integration state)
@@ -152,8 +99,10 @@ class Ilqr:
         self.trajectory: _Trajectory | None = None
         self.linear: tuple[np.ndarray, np.ndarray] | None = None  # A, B along the trajectory
         self.backward: Backward | None = None
-        self.mu, self.delta = params.regularization, 1.0  # Tassa's mu and its rate of change
-        self.accepted, self.converged, self.exceeded = 0, False, False
+        self.mu = Regularization(
+            params.regularization, params.regularization_factor, params.regularization_min, params.regularization_max
+        )
+        self.accepted, self.converged = 0, False
         self.best_policy: Policy | None = None
 
     # -- asking --------------------------------------------------------------------------------
@@ -212,14 +161,14 @@ class Ilqr:
                 chosen, step = candidate, float(alpha)
                 break
         env_steps = sum(len(f.actions) for f in candidates)
-        mean_return = float(np.mean([f.reward for f in candidates]))
+        mean_return = float(np.mean([f.episode_return for f in candidates]))
         if chosen is None:
-            self._raise_mu()
+            self.mu.rise()
             self._backward()  # the same linearization, regularized more
         else:
             self.converged = trajectory.cost - chosen.cost < p.tolerance * abs(trajectory.cost)
             self.trajectory, self.backward, self.accepted = chosen, None, self.accepted + 1
-            self._lower_mu()
+            self.mu.fall()
         metrics = self._metrics(len(candidates), env_steps, step, expected, mean_return)
         return Told(metrics, ())
 
@@ -233,34 +182,17 @@ class Ilqr:
             followed.points,
             followed.actions,
             followed.residuals,
-            followed.reward,
+            followed.episode_return,
             cost,
             followed.tracking,
         )
 
     def _backward(self) -> None:
-        """The backward pass at the trajectory, mu raised until it succeeds (or exceeds its bound)."""
         trajectory, p = self.trajectory, self.params
         assert trajectory is not None and self.linear is not None
-        while not self.exceeded:
-            A, B = self.linear
-            self.backward = backward_pass(
-                A, B, trajectory.residuals, trajectory.actions, self.q, self.r, p.terminal_cost * self.q, self.mu
-            )
-            if self.backward is not None:
-                return
-            self._raise_mu()
-
-    def _raise_mu(self) -> None:
-        p = self.params
-        self.delta = max(p.regularization_factor, self.delta * p.regularization_factor)
-        self.mu = max(p.regularization_min, self.mu * self.delta)
-        self.exceeded = self.mu > p.regularization_max
-
-    def _lower_mu(self) -> None:
-        p = self.params
-        self.delta = min(1.0 / p.regularization_factor, self.delta / p.regularization_factor)
-        self.mu = self.mu * self.delta if self.mu * self.delta > p.regularization_min else 0.0
+        A, B = self.linear
+        q, r, qf = self.q, self.r, p.terminal_cost * self.q
+        self.backward = regularized_backward_pass(A, B, trajectory.residuals, trajectory.actions, q, r, qf, self.mu)
 
     def _keep(self) -> tuple[str, ...]:
         """The time-varying policy around the trajectory, with the gains of its backward pass."""
@@ -291,7 +223,7 @@ class Ilqr:
             best_return=trajectory.reward,
             mean_return=trajectory.reward if mean_return is None else mean_return,
             cost=trajectory.cost,
-            regularization=self.mu,
+            regularization=self.mu.mu,
             step=step,
             expected_reduction=expected,
             accepted=self.accepted,
@@ -301,7 +233,7 @@ class Ilqr:
     # -- the rest of the seam --------------------------------------------------------------------
 
     def stop(self) -> str | None:
-        if self.exceeded:
+        if self.mu.exceeded:
             return f"the regularization exceeded {self.params.regularization_max:g}"
         if self.converged and self.backward is not None:
             return f"converged after {self.accepted} iterations"
@@ -317,11 +249,9 @@ class Ilqr:
                 "trajectory": None if self.trajectory is None else vars(self.trajectory),
                 "linear": None if self.linear is None else list(self.linear),
                 "backward": None if self.backward is None else asdict(self.backward),
-                "mu": self.mu,
-                "delta": self.delta,
+                "regularization": self.mu.state(),
                 "accepted": self.accepted,
                 "converged": self.converged,
-                "exceeded": self.exceeded,
                 "best_policy": None if self.best_policy is None else asdict(self.best_policy),
             }
         )
@@ -332,8 +262,8 @@ class Ilqr:
         self.linear = None if state["linear"] is None else (state["linear"][0], state["linear"][1])
         b = state["backward"]
         self.backward = None if b is None else Backward(b["k"], b["K"], (float(b["dV"][0]), float(b["dV"][1])))
-        self.mu, self.delta = float(state["mu"]), float(state["delta"])
-        self.accepted, self.converged, self.exceeded = int(state["accepted"]), state["converged"], state["exceeded"]
+        self.mu.load(state["regularization"])
+        self.accepted, self.converged = int(state["accepted"]), state["converged"]
         self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])
 
 

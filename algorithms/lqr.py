@@ -27,13 +27,11 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
+from algorithms.common.lq import RICCATI_ITERATIONS, riccati
 from workers.contract.kinds import Evaluate, Evaluated, Linearize, Linearized
 from workers.contract.policies import pack
 from workers.contract.policies.state_feedback import StateFeedbackPolicy
 from workers.contract.wire import Request, Result
-
-RICCATI_ITERATIONS = 100_000
-RICCATI_TOLERANCE = 1e-12  # relative change of P that ends the iteration
 
 
 class LqrParams(BaseModel):
@@ -51,28 +49,6 @@ class LqrParams(BaseModel):
 class LqrMetrics(Metrics):
     riccati_residual: float = reported("largest |P - Riccati(P)| at the solution (0: exact)")
     spectral_radius: float = internal("largest |eigenvalue| of A + B K: below 1, the closed loop is stable")
-
-
-def riccati(
-    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, steps: int = 0
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """(K, P, residual): with `steps` 0, the gain and solution of the discrete algebraic Riccati
-    equation by fixed-point iteration; else the gain of the first of `steps` control steps (the
-    terminal cost Q) and the cost-to-go P it weighs the next state by. The residual is how far P is
-    from the equation's fixed point."""
-    P = Q.copy()
-    for _ in range(steps - 1 if steps else RICCATI_ITERATIONS):
-        BtP = B.T @ P
-        gain = np.linalg.solve(R + BtP @ B, BtP @ A)
-        following = Q + A.T @ P @ A - A.T @ P @ B @ gain
-        done = np.abs(following - P).max() <= RICCATI_TOLERANCE * max(1.0, np.abs(following).max())
-        P = following
-        if done and not steps:
-            break
-    BtP = B.T @ P
-    K = -np.linalg.solve(R + BtP @ B, BtP @ A)
-    residual = float(np.abs(Q + A.T @ P @ A + A.T @ P @ B @ K - P).max())
-    return K, P, residual
 
 
 class Lqr:

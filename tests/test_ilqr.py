@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import yaml
 
-from algorithms.ilqr import backward_pass, trajectory_cost
-from algorithms.lqr import riccati
+from algorithms.common.lq import backward_pass, riccati, trajectory_cost
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
 from tests.test_tracking_methods import _same_after_kill_9_on_two_workers_as_on_one, run_job
@@ -119,7 +118,8 @@ def test_a_follow_job_holds_its_feedback_to_the_trajectory_it_was_given():
     np.testing.assert_allclose(held.points, free.points, atol=1e-12)
     np.testing.assert_allclose(free.residuals[:, :2], free.points[:, :2], atol=1e-12)  # the target: qpos0 = 0 at rest
     # it fell, terminating the episode's return, and the trajectory went on to its end
-    assert free.length < 20 and free.reward == free.length - 1 and len(free.points) == 21 and not free.diverged
+    assert free.length < 20 and free.terminated and free.episode_return == free.length - 1
+    assert len(free.points) == 21 and not free.diverged
 
 
 def test_bad_ilqr_params_exit_2_naming_the_key(tmp_path):

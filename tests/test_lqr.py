@@ -10,7 +10,7 @@ import pytest
 import scipy.linalg
 import yaml
 
-from algorithms.lqr import riccati
+from algorithms.common.lq import riccati
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import assert_same_results
 from workers.contract.kinds import Linearize

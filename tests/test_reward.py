@@ -57,6 +57,23 @@ def test_the_reference_against_itself_is_reward_1_and_every_error_0():
     assert row["reward"] == pytest.approx(1.0, abs=1e-12)
     for name in ("root_error", "root_rotation_error", "body_error", "joint_velocity_error", "end_effector_error"):
         assert row[name] == pytest.approx(0.0, abs=1e-12), name
+    assert row["joint_angle_error"] == pytest.approx(0.0, abs=1e-7)  # arccos of a dot product near 1
+
+
+def test_the_joint_angle_error_is_the_mean_over_joints_of_each_local_rotation_angle():
+    """A knee bent 0.3 rad further and a hip turned 0.6 rad about an axis: (0.3 + 0.6) over the
+    character's 12 mapped joints (8 balls, 4 hinges), whatever the root does."""
+    env = humanoid_task("walk")
+    on_reference(env)
+    model, data = env.model, env.data
+    knee, hip = (model.jnt_qposadr[model.joint(name).id] for name in ("right_knee", "left_hip"))
+    data.qpos[knee] += 0.3
+    turn = np.array([math.cos(0.3), 0.0, math.sin(0.3), 0.0])  # 0.6 rad about y
+    quat = np.empty(4)
+    mujoco.mju_mulQuat(quat, data.qpos[hip : hip + 4].copy(), turn)
+    data.qpos[hip : hip + 4] = quat
+    moved(env, shift=(0.2, 0.0), yaw=0.5)
+    assert terms(env)["joint_angle_error"] == pytest.approx(0.9 / 12, abs=1e-7)
 
 
 def test_half_a_metre_beside_the_reference_costs_the_root_term_only():

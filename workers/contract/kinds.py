@@ -425,15 +425,17 @@ class Linearize(Request):
 class Followed(Result):
     """A trajectory followed: the states it passed through (MuJoCo's integration state, to start
     linearizations from, and (qpos, qvel, act)), the actions applied, each state less its target in
-    the tangent space (what iLQR's costs weigh), the return up to the first termination and the
-    steps until it, whether the physics diverged, and on a tracking task the tracking row of each step."""
+    the tangent space (what iLQR's costs weigh), each step's reward, where the episode would have
+    ended and whether by a termination, whether the physics diverged, and on a tracking task the
+    tracking row of each step."""
 
     states: Matrix  # (steps + 1, integration state) from the start on
     points: Matrix  # (steps + 1, nq + nv + na)
     actions: Matrix  # (steps, act_dim) clipped to the action bounds
     residuals: Matrix  # (steps + 1, 2 nv + na)
-    reward: float
-    length: int = Field(ge=1)  # steps up to the first termination (all of them without one)
+    rewards: Vector  # (steps,), past the episode's end too
+    length: int = Field(ge=1)  # steps up to the first that ended the episode (all of them without one)
+    terminated: bool  # that end was a termination (a fall), not a time limit or the clip's end
     diverged: bool  # the physics failed: the rows after it repeat the last finite state
     tracking: Matrix  # (steps or 0, WIDTH)
 
@@ -442,12 +444,16 @@ class Followed(Result):
         steps = self.actions.shape[0]
         if steps < 1 or any(len(m) != steps + 1 for m in (self.states, self.points, self.residuals)):
             raise ValueError("states, points and residuals need one row more than actions, which need one")
-        if self.length > steps:
-            raise ValueError(f"length {self.length} exceeds the {steps} steps")
+        if self.rewards.shape != (steps,) or self.length > steps:
+            raise ValueError(f"{steps} rewards, and a length of at most {steps}")
         check_tracking(self.tracking, (steps, 0), "tracking")
-        if not all_finite(self.states, self.points, self.actions, self.residuals, np.array(self.reward)):
+        if not all_finite(self.states, self.points, self.actions, self.residuals, self.rewards):
             raise ValueError("a followed trajectory's numbers must be finite")
         return self
+
+    @property
+    def episode_return(self) -> float:
+        return float(self.rewards[: self.length].sum())
 
 
 class Follow(Request):

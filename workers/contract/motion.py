@@ -23,6 +23,7 @@ TRACKING_ERRORS = (
     "root_rotation_error",
     "body_error",
     "body_rotation_error",
+    "joint_angle_error",
     "joint_velocity_error",
     "end_effector_error",
 )

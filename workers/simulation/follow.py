@@ -28,7 +28,9 @@ def follow(task: Task, request: Follow) -> Followed:
     residuals = np.empty((steps + 1, 2 * model.nv + model.na))
     actions = np.empty_like(request.actions)
     tracking = np.zeros((steps if reference is not None else 0, WIDTH))
-    reward, length, diverged = 0.0, steps, False
+    rewards = np.zeros(steps)
+    ended: tuple[int, bool] | None = None  # the step that ended the episode, and whether it fell
+    diverged = False
 
     def measure(t: int) -> None:
         mujoco.mj_getState(model, data, states[t], STATE_SPEC)
@@ -43,29 +45,26 @@ def follow(task: Task, request: Follow) -> Followed:
         actions[t] = np.clip(action, info.act_low, info.act_high)
         _, r, terminated, truncated, _ = task.step(actions[t])
         if not np.isfinite(data.qpos).all() or not np.isfinite(data.qvel).all():
-            # the rest of the trajectory stays where it was last finite; its cost is infinite
-            diverged, length = True, min(length, t + 1)
-            states[t + 1 :], points[t + 1 :], residuals[t + 1 :], actions[t + 1 :] = (
-                states[t],
-                points[t],
-                residuals[t],
-                actions[t],
-            )
+            # the rest stays where the trajectory was last finite, a fall; its cost is infinite
+            diverged, ended = True, ended or (t + 1, True)
+            for rows in (states, points, residuals, actions):
+                rows[t + 1 :] = rows[t]
             break
         if reference is not None:
             tracking[t] = reference.tracking
-        if length == steps:
-            reward += float(r)
-            if terminated or truncated:
-                length = t + 1
+        rewards[t] = r
+        if ended is None and (terminated or truncated):
+            ended = (t + 1, bool(terminated))
         measure(t + 1)
+    length, fell = ended or (steps, False)
     return Followed(
         states=states,
         points=points,
         actions=actions,
         residuals=residuals,
-        reward=reward,
+        rewards=rewards,
         length=length,
+        terminated=fell,
         diverged=diverged,
         tracking=tracking,
     )

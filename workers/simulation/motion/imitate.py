@@ -18,6 +18,8 @@ of the model but the world:
   own character's root, character's and reference's (world axes, not turned by the root): a root
   off by some offset with the pose right is 0 here, and that offset in root_error;
 - body_rotation_error (rad): the mean over bodies of the angle between their world orientations;
+- joint_angle_error (rad): the mean over the mapped joints of the angle between the character's and
+  the reference's local rotations (a ball joint's rotation angle, a hinge's absolute difference);
 - joint_velocity_error (rad/s): the mean over the mapped joints' degrees of freedom (three per ball
   joint, MuJoCo's angular velocity in the joint's frame; one per hinge) of the absolute difference;
 - end_effector_error (m): the mean over end effectors of the distance between their positions as
@@ -288,7 +290,8 @@ class Imitation:
         )
         values = [math.exp(-scale * err) for _, scale, err in terms]
         total = sum(weight for weight, _, _ in terms)
-        self.tracking = self._measure(root_dist, root_angle, dv, ee_dist, values)
+        joint_angles = np.concatenate([quat_angles[1:], np.abs(hinge_err)])
+        self.tracking = self._measure(root_dist, root_angle, joint_angles, dv, ee_dist, values)
         if total == 0:
             return 0.0
         return float(sum(weight * value for (weight, _, _), value in zip(terms, values)) / total)
@@ -304,7 +307,13 @@ class Imitation:
         return offsets @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
     def _measure(
-        self, root_dist: float, root_angle: float, dv: np.ndarray, ee_dist: np.ndarray, terms: list[float]
+        self,
+        root_dist: float,
+        root_angle: float,
+        joint_angles: np.ndarray,
+        dv: np.ndarray,
+        ee_dist: np.ndarray,
+        terms: list[float],
     ) -> np.ndarray:
         """This step's row of TRACKING_COLUMNS, from what the reward computed of it."""
         sim, ref, root = self.data, self.ghost, self.character.root_body
@@ -316,6 +325,7 @@ class Imitation:
             root_angle,
             np.sqrt(np.einsum("ij,ij->i", relative, relative)).mean(),
             rotations.angle_between(sim.xquat[1:], ref.xquat[1:]).mean(),
+            joint_angles.mean() if len(joint_angles) else 0.0,
             np.abs(joint_dv).mean() if len(joint_dv) else 0.0,
             ee_dist.mean() if len(ee_dist) else 0.0,
         ]
