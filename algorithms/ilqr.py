@@ -41,9 +41,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
-from algorithms.common.lq import Backward, Regularization, regularized_backward_pass, trajectory_cost
+from algorithms.common.lq import Backward, Regularization, quadratic_costs, regularized_backward_pass, trajectory_cost
 from algorithms.common.tracking import tracking_means
-from workers.contract.kinds import Follow, Followed, Linearize, Linearized
+from workers.contract.planning import Follow, Followed, Linearize, Linearized
 from workers.contract.policies import pack
 from workers.contract.policies.time_varying import TimeVaryingPolicy
 from workers.contract.wire import Request, Result
@@ -91,10 +91,7 @@ class Ilqr:
         if not isinstance(shape.policy, TimeVaryingPolicy):
             raise ValueError("ilqr computes a time_varying policy")
         self.params, self.shape, self.spec = params, shape, shape.policy
-        tangent = 2 * shape.policy.nv + shape.policy.na
-        self.q = np.full(tangent, params.velocity_cost)
-        self.q[: shape.policy.nv] = params.position_cost
-        self.r = np.full(shape.act_dim, params.action_cost)
+        self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
         self.alphas = 10.0 ** np.linspace(0.0, -3.0, params.line_search)
         self.trajectory: _Trajectory | None = None
         self.linear: tuple[np.ndarray, np.ndarray] | None = None  # A, B along the trajectory

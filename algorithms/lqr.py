@@ -27,8 +27,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
-from algorithms.common.lq import RICCATI_ITERATIONS, riccati
-from workers.contract.kinds import Evaluate, Evaluated, Linearize, Linearized
+from algorithms.common.lq import RICCATI_ITERATIONS, quadratic_costs, riccati
+from workers.contract.kinds import Evaluate, Evaluated
+from workers.contract.planning import Linearize, Linearized
 from workers.contract.policies import pack
 from workers.contract.policies.state_feedback import StateFeedbackPolicy
 from workers.contract.wire import Request, Result
@@ -94,11 +95,8 @@ class Lqr:
         p, shape = self.params, self.shape
         spec = shape.policy
         assert isinstance(spec, StateFeedbackPolicy)
-        n = linear.A.shape[0]
-        costs = np.full(n, p.velocity_cost)
-        costs[: spec.nv] = p.position_cost
-        R = np.diag(np.full(shape.act_dim, p.action_cost))
-        K, _, residual = riccati(linear.A, linear.B, np.diag(costs), R, p.horizon)
+        q, r = quadratic_costs(shape, p.position_cost, p.velocity_cost, p.action_cost)
+        K, _, residual = riccati(linear.A, linear.B, np.diag(q), np.diag(r), p.horizon)
         self.solved = (residual, float(np.abs(np.linalg.eigvals(linear.A + linear.B @ K)).max()))
         arrays = {"gain": K, "state": linear.point, "action": np.zeros(shape.act_dim)}
         params = pack(spec, shape.obs_dim, shape.act_dim, arrays)

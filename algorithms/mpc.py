@@ -1,10 +1,11 @@
-"""Model-predictive control of a tracking task: at every control step, plan `horizon` seconds ahead by
-sampling, apply the plan's first action, and plan again from where it leads.
+"""Model-predictive control of a tracking task: at every control step, plan `horizon` seconds ahead
+(by sampling, or by an iLQR iteration), apply the plan's first action, and plan again from where it
+leads.
 
-Each iteration is one control step k. The action a_k that step applies was chosen by the last
-iteration (zero at the clip's start); the plan holds the actions of the `horizon` seconds after it
-(rounded to control steps, at least one). A worker
-applies a_k from the state s_k (empty: the clip's start), the executed step; `samples` others
+With a sampling planner each iteration is one control step k. The action a_k that step applies was
+chosen by the last iteration (zero at the clip's start); the plan holds the actions of the
+`horizon` seconds after it (rounded to control steps, at least one). A worker applies a_k from the
+state s_k (empty: the clip's start), the executed step; `samples` others
 simulate a_k and then the plan plus noise of standard deviation `sigma` (the first of them the plan
 itself, noise-free) from s_k too, so that they plan from s_{k+1} without waiting for it: physics
 is deterministic, and all of them pass through it. All are `simulate` jobs, the state travelling
@@ -19,7 +20,20 @@ The planner makes the next plan from the samples:
 - `cem`: the mean of the `elites` lowest-cost samples' actions (the spread stays `sigma`).
 
 Its first action is a_{k+1}, and the plan shifts by a step (zero offsets, the reference's PD
-targets alone, at its end). The trial stops when `policy.steps` steps have run, or the character
+targets alone, at its end).
+
+The `ilqr` planner instead takes one iLQR iteration per control step (algorithms/common/lq.py), on
+iLQR's quadratic cost of the residuals from the reference state (`position_cost`, `velocity_cost`,
+`action_cost`), warm-started from the shifted plan. It holds the plan and the trajectory it leads
+to from s_k, so each control step is two of the trial's iterations: the linearization (one
+`linearize` request per step of the horizon after a_k), whose backward pass gives gains, then the
+line search (one `follow` request per step size, 0 among them: the plan itself), each from s_k
+through a_k, the plan moved along the backward pass under its gains, and a zero action beyond the
+horizon (so that the shifted plan's trajectory is known whole). The lowest-cost one is the next
+plan; when it is the plan itself the regularization rises, else it falls. The executed step is
+its first (deterministic physics: every candidate's first step is the same), then the plan shifts.
+
+The trial stops when `policy.steps` steps have run, or the character
 fell, or a clip that does not loop ended. Its output, the executed actions from the clip's start,
 is the trial's best policy (an `open_loop` policy, best_policy.npz's `offsets` with the `tracking`
 row of each step): `choreograph replay` plays it, and a `feedback` policy takes it as `a_hat`. Its
@@ -37,19 +51,28 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
+from algorithms.common.lq import (
+    Backward,
+    Regularization,
+    quadratic_costs,
+    regularized_backward_pass,
+    trajectory_cost,
+)
 from algorithms.common.tracking import open_loop, tracking_means
-from workers.contract.kinds import WIDTH, Simulate, Simulated
+from workers.contract.kinds import WIDTH
 from workers.contract.motion import TRACKING_COLUMNS
+from workers.contract.planning import Follow, Followed, Linearize, Linearized, Simulate, Simulated
 from workers.contract.policies.open_loop import OpenLoopPolicy
-from workers.contract.wire import Result
+from workers.contract.wire import Request, Result
 
 ERRORS = {name: TRACKING_COLUMNS.index(f"{name}_error") for name in ("root", "body", "end_effector")}
 
 
 class MpcParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    planner: Literal["predictive_sampling", "mppi", "cem"] = Field(
-        "predictive_sampling", description="how the samples make the next plan: the best, a weighted mean, elites"
+    planner: Literal["predictive_sampling", "mppi", "cem", "ilqr"] = Field(
+        "predictive_sampling",
+        description="how the next plan is made: the best sample, a weighted mean, elites, or an iLQR iteration",
     )
     horizon: float = Field(0.5, gt=0, le=30, description="seconds planned ahead (at least one control step)")
     samples: int = Field(32, ge=2, le=10_000, description="samples simulated per control step")
@@ -63,6 +86,10 @@ class MpcParams(BaseModel):
     fall_cost: float = Field(3.0, ge=0, description="cost of each step of the window a fall took")
     temperature: float = Field(0.1, gt=0, description="mppi: the weights' lambda, in units of cost")
     elites: int = Field(8, ge=1, description="cem: the lowest-cost samples averaged")
+    position_cost: float = Field(1.0, ge=0, description="ilqr: Q's diagonal on the position tangent")
+    velocity_cost: float = Field(0.01, ge=0, description="ilqr: Q's diagonal on the velocities and activations")
+    action_cost: float = Field(0.01, gt=0, description="ilqr: R's diagonal on the actions")
+    line_search: int = Field(8, ge=1, le=64, description="ilqr: step sizes tried besides 0, 1 down to 1e-3")
 
     @model_validator(mode="after")
     def _consistent(self) -> MpcParams:
@@ -78,6 +105,7 @@ class MpcMetrics(Metrics):
     plan_cost: float = internal("cost of the plan made at this step (over its samples' window)")
     fell: float = internal("share of this step's samples that fell")
     steps_done: int = reported("control steps executed so far")
+    regularization: float = internal("ilqr: mu, its backward pass's regularization (0 for the others)")
 
 
 @dataclass
@@ -90,18 +118,41 @@ class _Executed:
     clip_ended: bool = False
 
 
-class Mpc:
+class _Receding:
+    """What both kinds of planner share: the executed trajectory, the output, when to stop."""
+
     def __init__(self, params: MpcParams, shape: TrialShape):
         if not isinstance(shape.policy, OpenLoopPolicy):
             raise ValueError("mpc executes an open_loop policy")
         self.params, self.shape = params, shape
         self.steps = shape.policy.steps
-        self.rng = np.random.default_rng(shape.seed)
-        self.horizon = max(1, round(params.horizon / shape.frame_dt))  # control steps
-        self.plan = np.zeros((self.horizon + 1, shape.act_dim))  # a_k, then the horizon after it
+        self.horizon = max(1, round(params.horizon / shape.frame_dt))  # control steps after a_k
         self.done = _Executed(np.zeros(0), np.zeros((0, shape.act_dim)), np.zeros((0, WIDTH)), 0.0)
-        self.asked: list[Simulate] = []
         self.best_policy: Policy | None = None
+
+    def _policy(self) -> Policy:
+        done = self.done
+        return open_loop(self.shape, self.steps, done.actions, done.tracking, done.fell, done.reward)
+
+    def stop(self) -> str | None:
+        if self.done.fell:
+            return f"the character fell at step {len(self.done.actions)}"
+        if len(self.done.actions) >= self.steps:
+            return "the sequence is complete"
+        return "the clip ended" if self.done.clip_ended else None
+
+    def policies(self) -> dict[str, Policy]:
+        return {} if self.best_policy is None else {"best": self.best_policy}
+
+
+class Mpc(_Receding):
+    """mpc with a sampling planner."""
+
+    def __init__(self, params: MpcParams, shape: TrialShape):
+        super().__init__(params, shape)
+        self.rng = np.random.default_rng(shape.seed)
+        self.plan = np.zeros((self.horizon + 1, shape.act_dim))  # a_k, then the horizon after it
+        self.asked: list[Simulate] = []
 
     def ask(self) -> list[Simulate]:
         p, start = self.params, self.done.start
@@ -148,6 +199,7 @@ class Mpc:
             plan_cost=float(costs.min()),
             fell=float(np.mean([r.ended for r in samples])),
             steps_done=len(self.done.actions),
+            regularization=0.0,
             tracking=tracking_means(executed.tracking, tracked=True),
         )
         return Told(metrics, ("best",))  # the executed trajectory grew by a step
@@ -177,20 +229,6 @@ class Mpc:
         elites = np.argsort(costs, kind="stable")[: p.elites]
         return np.mean([actions[i] for i in elites], axis=0)
 
-    def _policy(self) -> Policy:
-        done = self.done
-        return open_loop(self.shape, self.steps, done.actions, done.tracking, done.fell, done.reward)
-
-    def stop(self) -> str | None:
-        if self.done.fell:
-            return f"the character fell at step {len(self.done.actions)}"
-        if len(self.done.actions) >= self.steps:
-            return "the sequence is complete"
-        return "the clip ended" if self.done.clip_ended else None
-
-    def policies(self) -> dict[str, Policy]:
-        return {} if self.best_policy is None else {"best": self.best_policy}
-
     def state_dict(self) -> dict[str, Any]:
         return copy.deepcopy({"rng": self.rng.bit_generator.state, "plan": self.plan, "done": vars(self.done)})
 
@@ -203,10 +241,147 @@ class Mpc:
         self.best_policy = self._policy() if len(self.done.actions) else None
 
 
+@dataclass
+class _Plan:
+    """The plan from s_k, a_k first, and the trajectory it leads to from s_k (one state more)."""
+
+    states: np.ndarray  # (H + 2, integration state)
+    points: np.ndarray  # (H + 2, nq + nv + na)
+    residuals: np.ndarray  # (H + 2, 2 nv + na)
+    actions: np.ndarray  # (H + 1, act_dim)
+
+    @classmethod
+    def of(cls, followed: Followed, first: int) -> _Plan:
+        """The plan a follow's trajectory holds from its step `first` on."""
+        f = followed
+        return cls(f.states[first:], f.points[first:], f.residuals[first:], f.actions[first:])
+
+
+class IlqrMpc(_Receding):
+    """mpc with the `ilqr` planner (the module's docstring)."""
+
+    def __init__(self, params: MpcParams, shape: TrialShape):
+        super().__init__(params, shape)
+        self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
+        self.alphas = np.concatenate([[0.0], 10.0 ** np.linspace(0.0, -3.0, params.line_search)])
+        self.mu = Regularization(0.0, 1.6, 1e-6, 1e10)  # iLQG's schedule
+        self.plan: _Plan | None = None
+        self.backward: Backward | None = None  # the plan's, once linearized
+
+    def ask(self) -> Sequence[Request]:
+        H, nu, start = self.horizon, self.shape.act_dim, self.done.start
+        if self.plan is None:  # the zero plan, no gains
+            return [
+                Follow(start=start, actions=np.zeros((H + 1, nu)), gains=np.zeros((0, 0, 0)), states=np.zeros((0, 0)))
+            ]
+        plan = self.plan
+        if self.backward is None:
+            return [Linearize(start=plan.states[i], action=plan.actions[i]) for i in range(1, H + 1)]
+        b = self.backward
+        gains = np.zeros((H + 2, nu, b.K.shape[2]))
+        gains[1 : H + 1] = b.K
+        return [
+            Follow(
+                start=start,
+                actions=np.vstack([plan.actions[:1], plan.actions[1:] + alpha * b.k, np.zeros((1, nu))]),
+                gains=gains,
+                states=plan.points,
+            )
+            for alpha in self.alphas
+        ]
+
+    def tell(self, answers: Sequence[Result]) -> Told:
+        if self.plan is None:
+            [followed] = expect(answers, Followed)
+            self.plan = _Plan.of(followed, 0)
+            return Told(self._metrics(len(followed.actions), self._cost(self.plan), float(followed.terminated)), ())
+        plan = self.plan
+        if self.backward is None:
+            linear = expect(answers, Linearized)
+            A, B = np.stack([r.A for r in linear]), np.stack([r.B for r in linear])
+            residuals, actions = plan.residuals[1:], plan.actions[1:]
+            backward = regularized_backward_pass(A, B, residuals, actions, self.q, self.r, self.q, self.mu)
+            # past the regularization's bound the plan stands: no step along it
+            zero = Backward(np.zeros_like(actions), np.zeros((*actions.shape, A.shape[1])), (0.0, 0.0))
+            self.backward = backward or zero
+            n, nu = A.shape[1], B.shape[2]
+            return Told(self._metrics(len(linear) * (n + nu + 1), self._cost(plan), 0.0), ())
+        candidates = expect(answers, Followed)
+        # over the horizon after a_k, as the plan's: the plan itself (alpha 0) costs what it did
+        costs = [self._cost(_Plan.of(c, 0)) if not c.diverged else np.inf for c in candidates]
+        best = int(np.argmin(costs))  # the first of equals: the plan itself
+        self.mu.fall() if best else self.mu.rise()
+        chosen = candidates[best]
+        done = self.done
+        self.done = _Executed(
+            chosen.states[1],
+            np.vstack([done.actions, chosen.actions[:1]]),
+            np.vstack([done.tracking, chosen.tracking[:1]]),
+            done.reward + float(chosen.rewards[0]),
+            fell=chosen.length == 1 and chosen.terminated,
+            clip_ended=chosen.length == 1 and not chosen.terminated,
+        )
+        self.plan, self.backward = _Plan.of(chosen, 1), None
+        self.best_policy = self._policy()
+        env_steps = sum(len(c.actions) for c in candidates)
+        fell = float(np.mean([c.terminated for c in candidates]))
+        metrics = self._metrics(env_steps, float(costs[best]), fell, candidates, chosen.tracking[:1])
+        return Told(metrics, ("best",))
+
+    def _cost(self, plan: _Plan) -> float:
+        """The plan's cost over the horizon after a_k (the state beyond its last action included)."""
+        H = self.horizon
+        return trajectory_cost(plan.residuals[1 : H + 2], plan.actions[1 : H + 1], self.q, self.r, self.q)
+
+    def _metrics(
+        self,
+        env_steps: int,
+        cost: float,
+        fell: float,
+        candidates: Sequence[Followed] = (),
+        executed: np.ndarray | None = None,
+    ) -> MpcMetrics:
+        return MpcMetrics(
+            episodes=0,
+            env_steps=env_steps,
+            best_return=self.done.reward,
+            mean_return=float(np.mean([c.episode_return for c in candidates])) if candidates else None,
+            plan_cost=cost,
+            fell=fell,
+            steps_done=len(self.done.actions),
+            regularization=self.mu.mu,
+            tracking=tracking_means(np.zeros((0, WIDTH)) if executed is None else executed, tracked=True),
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        b = self.backward
+        return copy.deepcopy(
+            {
+                "plan": None if self.plan is None else vars(self.plan),
+                "backward": None if b is None else {"k": b.k, "K": b.K, "dV": list(b.dV)},
+                "regularization": self.mu.state(),
+                "done": vars(self.done),
+            }
+        )
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        state = copy.deepcopy(state)
+        self.plan = None if state["plan"] is None else _Plan(**state["plan"])
+        b = state["backward"]
+        self.backward = None if b is None else Backward(b["k"], b["K"], (float(b["dV"][0]), float(b["dV"][1])))
+        self.mu.load(state["regularization"])
+        self.done = _Executed(**state["done"])
+        self.best_policy = self._policy() if len(self.done.actions) else None
+
+
+def _build(params: MpcParams, shape: TrialShape) -> Mpc | IlqrMpc:
+    return IlqrMpc(params, shape) if params.planner == "ilqr" else Mpc(params, shape)
+
+
 ALGORITHM = AlgorithmSpec(
-    summary="MPC: receding-horizon sampling planners (predictive sampling, MPPI, CEM) tracking a clip",
+    summary="MPC: receding-horizon planners (predictive sampling, MPPI, CEM, iLQR) tracking a clip",
     params=MpcParams,
     metrics=MpcMetrics,
-    build=Mpc,
+    build=_build,
     policies=("open_loop",),
 )

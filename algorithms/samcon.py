@@ -25,7 +25,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, reported
 from algorithms.common.tracking import open_loop, tracking_means
-from workers.contract.kinds import WIDTH, Simulate, Simulated
+from workers.contract.kinds import WIDTH
+from workers.contract.planning import Simulate, Simulated
 from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.contract.wire import Result
 

@@ -1,12 +1,14 @@
-"""mpc on walk: how much of two cores its jobs use, and its compute per simulated second (MJPC's
-testspeed figure). Prints both (medians of alternated repeats) in one go.
+"""mpc on walk, by predictive sampling and by iLQR: how much of two cores its jobs use, and its
+compute per simulated second (MJPC's testspeed figure). Prints both for each planner (medians of
+alternated repeats) in one go.
 
-    .venv/bin/python benchmarks/mpc_speed.py [--json FILE]    # or: make bench   (about 2 minutes on 2 cores)
+    .venv/bin/python benchmarks/mpc_speed.py [--json FILE]    # or: make bench   (about 4 minutes on 2 cores)
 
 1. utilization = run env-steps/s / (2 x bare env-steps/s)
    run:  `choreograph run --workers 2` (as `python -m orchestrator.cli`, so the code beside this
-         script runs) of experiments/walk-mpc.yaml for STEPS control steps; env steps (every
-         sample's and executed step's) from summary.json over the trial's elapsed time.
+         script runs) of experiments/walk-mpc.yaml and experiments/walk-mpc-ilqr.yaml for STEPS
+         control steps; env steps (every sample's, rollout's, linearization's and executed step's)
+         from summary.json over the trial's elapsed time.
    bare: the tracking task's own step (`Imitation.step`, walk, zero actions) in this process.
    Every step of the run is a step of that task, so the ratio is what the rest costs: the
    coordinator's planning, the jobs' encoding and dispatch, setting each sample's start state.
@@ -41,12 +43,25 @@ from workers.simulation.motion.imitate import Imitation  # noqa: E402
 from workers.simulation.tasks import Task  # noqa: E402
 
 STEPS, REPEATS, WORKERS, BARE_STEPS = 60, 3, 2, 3000
-SWEEP = Path(_ROOT) / "experiments" / "walk-mpc.yaml"
+# Each planner's sweep file, and its trial iterations per control step (ilqr: a linearization and a
+# line search, after the zero plan's rollout).
+SWEEPS = {
+    "predictive_sampling": (Path(_ROOT) / "experiments" / "walk-mpc.yaml", STEPS),
+    "ilqr": (Path(_ROOT) / "experiments" / "walk-mpc-ilqr.yaml", 2 * STEPS + 1),
+}
 
 
-def cli_run(run_dir: Path) -> dict:
-    command = [sys.executable, "-m", "orchestrator.cli", "run", str(SWEEP), "--workers", str(WORKERS)]
-    overrides = ["-o", f"policy.steps={STEPS}", "-o", f"budget.iterations={STEPS}", "-o", "dashboard.motion_every=0"]
+def cli_run(run_dir: Path, planner: str) -> dict:
+    sweep, iterations = SWEEPS[planner]
+    command = [sys.executable, "-m", "orchestrator.cli", "run", str(sweep), "--workers", str(WORKERS)]
+    overrides = [
+        "-o",
+        f"policy.steps={STEPS}",
+        "-o",
+        f"budget.iterations={iterations}",
+        "-o",
+        "dashboard.motion_every=0",
+    ]
     done = subprocess.run(
         [*command, *overrides, "--run-dir", str(run_dir)], env=_CLI_ENV, capture_output=True, text=True
     )
@@ -73,24 +88,35 @@ def bare_rate() -> float:
 def main() -> None:
     args = arguments(__doc__)
     figures = Figures(describe({"mujoco": mujoco.__version__, "numpy": np.__version__}))
-    runs, bares = [], []
+    runs: dict[str, list[dict]] = {planner: [] for planner in SWEEPS}
+    bares: list[float] = []
     with tempfile.TemporaryDirectory() as scratch:
         for repeat in range(REPEATS):
-            run_dir = Path(scratch) / f"run{repeat}"
-            measures = [lambda: runs.append(cli_run(run_dir)), lambda: bares.append(bare_rate())]  # noqa: B023
-            for measure in measures if repeat % 2 == 0 else reversed(measures):  # drifting load hits both alike
+            measures = [
+                *(
+                    lambda planner=planner: runs[planner].append(cli_run(Path(scratch) / f"{planner}{repeat}", planner))  # noqa: B023
+                    for planner in SWEEPS
+                ),
+                lambda: bares.append(bare_rate()),
+            ]
+            for measure in measures if repeat % 2 == 0 else reversed(measures):  # drifting load hits all alike
                 measure()
-    run_rate = statistics.median(r["steps"] / r["seconds"] for r in runs)
     bare = statistics.median(bares)
-    utilization = run_rate / (WORKERS * bare)
     simulated = STEPS / 30.0
-    core_seconds = statistics.median(WORKERS * r["seconds"] / simulated for r in runs)
-    print(f"mpc run (walk-mpc.yaml, {STEPS} control steps, {WORKERS} workers): {run_rate:,.0f} env steps/s")
-    print(f"tracking task's step alone, one core:                      {bare:,.0f} env steps/s")
-    print(f"utilization = run / ({WORKERS} x bare): {utilization:.2f}   (medians of {REPEATS} alternated repeats)")
-    print(f"core-seconds per simulated second: {core_seconds:.1f}   (target <= 30)")
-    figures.add("mpc utilization", utilization, "ratio", None, {"run env steps/s": run_rate, "bare env steps/s": bare})
-    figures.add("mpc core-seconds per simulated second", core_seconds, "core-s/s", 30.0)
+    print(f"tracking task's step alone, one core: {bare:,.0f} env steps/s")
+    for planner, (sweep, _) in SWEEPS.items():
+        run_rate = statistics.median(r["steps"] / r["seconds"] for r in runs[planner])
+        utilization = run_rate / (WORKERS * bare)
+        core_seconds = statistics.median(WORKERS * r["seconds"] / simulated for r in runs[planner])
+        print(f"mpc {planner} ({sweep.name}, {STEPS} control steps, {WORKERS} workers): {run_rate:,.0f} env steps/s")
+        print(
+            f"  utilization = run / ({WORKERS} x bare): {utilization:.2f}   (medians of {REPEATS} alternated repeats)"
+        )
+        print(f"  core-seconds per simulated second: {core_seconds:.1f}   (target <= 30)")
+        name = "mpc" if planner == "predictive_sampling" else f"mpc {planner}"
+        details = {"run env steps/s": run_rate, "bare env steps/s": bare}
+        figures.add(f"{name} utilization", utilization, "ratio", None, details)
+        figures.add(f"{name} core-seconds per simulated second", core_seconds, "core-s/s", 30.0)
     figures.write(args.json)
 
 

@@ -49,6 +49,7 @@ def shape(policy: PolicySpec) -> TrialShape:
         None,
         None,
         info.frame_dt,
+        info.state,
     )
 
 

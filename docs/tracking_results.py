@@ -28,8 +28,9 @@ from orchestrator import motion  # noqa: E402
 from orchestrator.replay import trial_config  # noqa: E402
 from orchestrator.sweep_schema import TrialConfig  # noqa: E402
 from workers.contract import wire  # noqa: E402
-from workers.contract.kinds import Evaluate, Evaluated, Simulate, Simulated  # noqa: E402
+from workers.contract.kinds import Evaluate, Evaluated  # noqa: E402
 from workers.contract.motion import TRACKING_COLUMNS, ImitateSpec  # noqa: E402
+from workers.contract.planning import Simulate, Simulated  # noqa: E402
 from workers.contract.policies import layout  # noqa: E402
 from workers.contract.policies.feedback import FeedbackPolicy  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
@@ -37,7 +38,7 @@ from workers.simulation.motion.clip import parse  # noqa: E402
 from workers.simulation.tasks import task_info  # noqa: E402
 
 # The errors the samcon and mpc tables show, as columns of tracking rows.
-SHOWN_ERRORS = ("root_error", "body_error", "body_rotation_error", "end_effector_error")
+SHOWN_ERRORS = ("root_error", "body_error", "body_rotation_error", "joint_angle_error", "end_effector_error")
 SHOWN = [TRACKING_COLUMNS.index(name) for name in SHOWN_ERRORS]
 HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's generator in practice
 MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)
@@ -117,17 +118,19 @@ def _samcon(runs: list[dict]) -> list[str]:
         "",
         "Tracking errors are means over the sequence's control steps (30 per second), after each step:",
         "the root's position error, the mean body position error relative to the root, the mean",
-        "body rotation error and the mean end-effector error (hands and feet, each relative to its",
+        "body rotation error, the mean joint angle error (each joint's local rotation against the",
+        "clip's) and the mean end-effector error (hands and feet, each relative to its",
         "character's root in its heading frame, as DeepMimic's reward takes them: `root_error`,",
-        "`body_error`, `body_rotation_error`, `end_effector_error`). Zero offsets is PD control",
+        "`body_error`, `body_rotation_error`, `joint_angle_error`, `end_effector_error`). Zero offsets is PD control",
         "towards the reference alone, from the same start (its errors until it fell). The",
         "tracking cost is the sum over steps of 1 - DeepMimic's reward, and a full step's cost for each",
         "step a fall took from a window. Wall time on this machine's 2 cores, coordinator and 2 local",
         "workers.",
         "",
         "| clip | sweep file | steps (s) | samples x windows | root (m) | body (m) | body rotation (rad) "
-        "| end effector (m) | cost | zero offsets: root, body, body rotation, end effector, cost | wall time |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| joint angle (rad) | end effector (m) | cost "
+        "| zero offsets: root, body, body rotation, joint angle, end effector, cost | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -159,12 +162,14 @@ def _mpc(runs: list[dict]) -> list[str]:
         "the reference's at most 0.5 m), and compute is the run's wall time per simulated second",
         "times this machine's 2 cores (coordinator and 2 local workers), for a run of one trial (the",
         "trials of a sweep share the workers); with the mean cost per step (1 - reward), the two",
-        "figures MJPC's testspeed reports. Noise: sigma (rad) at each step, or at knots over the",
-        "horizon.",
+        "figures MJPC's testspeed reports. Samples: a sampling planner's per control step (its noise:",
+        "sigma (rad) at each step, or at knots over the horizon), or the ilqr planner's line search",
+        "step sizes (besides 0) after one linearization per step of the horizon.",
         "",
         "| clip | sweep file | planner | samples x horizon | noise | steps (s) | ended | root (m) | body (m) "
-        "| body rotation (rad) | end effector (m) | success | cost per step | wall time | core-s per simulated s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| body rotation (rad) | joint angle (rad) | end effector (m) | success | cost per step | wall time "
+        "| core-s per simulated s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folders = sorted((run["dir"] / "trials").iterdir())
@@ -180,11 +185,13 @@ def _mpc(runs: list[dict]) -> list[str]:
             wall, cost = last["elapsed_s"], 1.0 - last["best_return"] / len(tracking)
             mean = tracking[:, SHOWN].mean(axis=0)
             seconds = len(tracking) * task_info(task).frame_dt
-            noise = f"{params.sigma:g}" + (f", {params.knots} knots" if params.knots else "")
+            ilqr = params.planner == "ilqr"
+            noise = "-" if ilqr else f"{params.sigma:g}" + (f", {params.knots} knots" if params.knots else "")
+            samples = f"{params.line_search} steps" if ilqr else str(params.samples)
             compute = f"{2 * wall / seconds:.1f}" if len(folders) == 1 else f"({len(folders)} trials at once)"
             lines.append(
                 f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {params.planner} "
-                f"| {params.samples} x {params.horizon:g} s | {noise} | {len(tracking)} ({seconds:.1f}) "
+                f"| {samples} x {params.horizon:g} s | {noise} | {len(tracking)} ({seconds:.1f}) "
                 f"| {'fell' if fell else 'no fall'} | {' | '.join(f'{e:.3f}' for e in mean)} "
                 f"| {1.0 - tracking[:, -1].mean():.0%} | {cost:.3f} | {wall:.0f} s | {compute} |"
             )

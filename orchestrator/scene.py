@@ -18,7 +18,7 @@ import numpy as np
 import rerun as rr
 
 from workers.contract.kinds import Recorded
-from workers.contract.motion import TRACKING_ERRORS
+from workers.contract.motion import ERROR_UNITS, TRACKING_ERRORS
 
 TIMELINE = "clip_time"
 PLANE_HALF_EXTENT = 10.0  # metres drawn of an infinite plane (size 0)
@@ -31,7 +31,7 @@ def body_paths(model: mujoco.MjModel, root: str) -> list[str]:
 
 GHOST_RGBA = (120, 190, 255, 90)  # the reference character: pale blue, translucent
 GHOST_OFFSET_M = 1.0  # beside its character, along +y
-ERROR_NAMES = tuple(f"{name} ({unit})" for name, unit in zip(TRACKING_ERRORS, ("m", "rad", "m", "rad", "rad/s")))
+ERROR_NAMES = tuple(f"{name} ({unit})" for name, unit in ERROR_UNITS.items())  # TRACKING_ERRORS' order
 
 
 def log_geometry(rec: rr.RecordingStream, root: str, model: mujoco.MjModel, ghost: bool = False) -> int:

@@ -45,6 +45,7 @@ def trial_shape(spec: TrialSpec) -> TrialShape:
         env_steps=config.budget.env_steps,
         iterations=config.budget.iterations,
         frame_dt=info.frame_dt,
+        state=info.state,
     )
 
 

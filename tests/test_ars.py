@@ -11,6 +11,7 @@ from tests.test_protocol import assert_same
 from tests.test_resume import assert_same_results, checkpoint_written, metrics_rows, wait_for, write
 from workers.contract import wire
 from workers.contract.kinds import Antithetic, Evaluate, Evaluated
+from workers.contract.policies.base import StateSize
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.mlp import MlpPolicy
 from workers.simulation.handlers import JobRunner
@@ -29,7 +30,7 @@ ARS = {
 
 
 def shape(obs_dim: int = 4, n_params: int = 5) -> TrialShape:
-    return TrialShape(obs_dim, 1, LinearPolicy(), n_params, 0, None, None, None, 0.04)
+    return TrialShape(obs_dim, 1, LinearPolicy(), n_params, 0, None, None, None, 0.04, StateSize(2, 2, 0))
 
 
 def test_a_job_carries_seeds_not_vectors():

@@ -40,10 +40,14 @@ class Recording:
         self.recording_id = store.recording_id
         self.rows: Counter = Counter()
         self.static: dict[str, set[str]] = {}
+        self.static_values: dict[str, list] = {}  # entity:component -> the values logged
         self.columns: dict[str, list] = {}
         for chunk in reader.stream():
             if chunk.is_static:
-                self.static.setdefault(chunk.entity_path, set()).update(chunk.to_record_batch().schema.names)
+                batch = chunk.to_record_batch()
+                self.static.setdefault(chunk.entity_path, set()).update(batch.schema.names)
+                for name in batch.schema.names:
+                    self.static_values[f"{chunk.entity_path}:{name}"] = batch.column(name).to_pylist()
             else:
                 self.rows[chunk.entity_path] += chunk.num_rows
                 batch = chunk.to_record_batch()

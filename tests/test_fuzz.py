@@ -28,7 +28,8 @@ from tests.test_collect import collect_job
 from tests.test_tracking_methods import WALK
 from workers.contract import environment, wire
 from workers.contract.environment import Environment, Probe
-from workers.contract.kinds import Evaluate, Follow, Linearize, Perturb, Ping, Record, Simulate
+from workers.contract.kinds import Evaluate, Perturb, Ping, Record, Visit
+from workers.contract.planning import Follow, Linearize, Simulate
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.contract.policies.time_varying import TimeVaryingPolicy
@@ -78,6 +79,12 @@ def _messages() -> dict[str, tuple[bytes, object]]:
             task="InvertedPendulum-v5",
             policy=linear,
             requests=tuple(Linearize(start=np.zeros(0), action=np.full(1, a)) for a in (0.0, 1.0)),
+        ),
+        "visit": wire.Job(
+            job_id="t/i0/8",
+            task="InvertedPendulum-v5",
+            policy=linear,
+            requests=(Visit(params=params, seeds=np.array([1, 2]), every=3, **normalizer),),
         ),
         "follow": wire.Job(
             job_id="t/i0/7",

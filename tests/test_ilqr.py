@@ -9,8 +9,9 @@ import yaml
 from algorithms.common.lq import backward_pass, riccati, trajectory_cost
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
-from tests.test_tracking_methods import _same_after_kill_9_on_two_workers_as_on_one, run_job
-from workers.contract.kinds import Follow, Followed
+from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, run_job
+from workers.contract.kinds import WIDTH
+from workers.contract.planning import Follow, Followed
 from workers.contract.policies.time_varying import TimeVaryingPolicy
 
 SWEEP = yaml.safe_load((ROOT / "experiments" / "pendulum-ilqr.yaml").read_text())
@@ -136,3 +137,18 @@ def test_bad_ilqr_params_exit_2_naming_the_key(tmp_path):
         assert "Traceback" not in result.stdout + result.stderr and not (tmp_path / name).exists()
     result = run_cli("run", str(write(tmp_path, {**SWEEP, "policy": {"type": "linear"}})), "--in-process")
     assert result.returncode == 2 and "ilqr takes time_varying policies, not linear" in " ".join(result.stdout.split())
+
+
+def test_on_a_tracking_task_it_optimizes_from_the_clip_s_start_towards_the_reference_and_replays(tmp_path):
+    """Walk's first 10 control steps: the cost of the state's deviation from the reference state
+    falls, the rows carry the tracking metrics, and replay plays the time-varying policy from the
+    clip's start."""
+    config = {"task": WALK, "policy": {"type": "time_varying", "steps": 10}, "budget": {"iterations": 9}}
+    run_dir, rows = _run(tmp_path, "walk", **config)
+    accepted = [rows[0]["cost"], *(row["cost"] for row in rows if row["step"])]
+    assert len(accepted) >= 3 and all(b < a for a, b in zip(accepted, accepted[1:])), accepted
+    assert rows[-1]["end_effector_error"] < rows[0]["end_effector_error"] and rows[-1]["success"] == 1.0
+    with np.load(run_dir / "trials" / "c0-s0" / "best_policy.npz") as saved:
+        assert saved["gains"].shape[:2] == (10, 28) and saved["tracking"].shape == (10, WIDTH)
+    replay = run_cli("replay", str(run_dir), "--trial", "c0-s0", "--save", str(tmp_path / "walk.rrd"))
+    assert replay.returncode == 0 and "10 steps" in replay.stdout, replay.stdout + replay.stderr

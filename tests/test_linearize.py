@@ -9,7 +9,7 @@ import pytest
 
 from tests.test_motion import humanoid_task
 from workers.contract import wire
-from workers.contract.kinds import Linearize, Linearized
+from workers.contract.planning import Linearize, Linearized
 from workers.contract.policies.linear import LinearPolicy
 from workers.simulation.collect import STATE_SPEC
 from workers.simulation.handlers import JobRunner

@@ -13,7 +13,7 @@ import yaml
 from algorithms.common.lq import riccati
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import assert_same_results
-from workers.contract.kinds import Linearize
+from workers.contract.planning import Linearize
 from workers.simulation.linearize import linearize
 from workers.simulation.tasks import Task
 

@@ -13,8 +13,10 @@ from orchestrator.motion import ImitateConfig, resolve
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
 from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, feedback, run_job
-from workers.contract.kinds import WIDTH, Simulate, Simulated
+from workers.contract.kinds import WIDTH
 from workers.contract.motion import TRACKING_COLUMNS
+from workers.contract.planning import Simulate, Simulated
+from workers.contract.policies.base import StateSize
 from workers.contract.policies.feedback import FeedbackPolicy
 from workers.contract.policies.open_loop import OpenLoopPolicy
 
@@ -30,11 +32,39 @@ MPC = {
 }
 
 
-@pytest.mark.parametrize("planner", ["predictive_sampling", "mppi", "cem"])
+@pytest.mark.parametrize("planner", ["predictive_sampling", "mppi", "cem", "ilqr"])
 def test_every_planner_gives_the_same_numbers_on_one_worker_and_on_two_killed_and_resumed(tmp_path, planner):
     _same_after_kill_9_on_two_workers_as_on_one(tmp_path, {**MPC, "params": {**MPC["params"], "planner": planner}})
     rows = read_metrics(tmp_path / "one")["c0-s0"]
-    assert [row["steps_done"] for row in rows] == list(range(1, 13))  # a control step an iteration
+    if planner == "ilqr":  # the zero plan's rollout, then a linearization and a line search a step
+        assert [row["steps_done"] for row in rows] == [0, *(k + j for k in range(12) for j in (0, 1))]
+    else:  # a control step an iteration
+        assert [row["steps_done"] for row in rows] == list(range(1, 13))
+
+
+def test_the_ilqr_planner_tracks_walk_closely_never_takes_a_worse_plan_and_replays_to_its_errors(tmp_path):
+    """A second of walk (30 steps) on a 0.2 s horizon: each line search's plan costs no more than
+    the plan it started from, no step fails, the end effectors stay within 5 cm on average, and
+    the executed actions replayed from the clip's start give the logged tracking rows bit for bit."""
+    config = {**MPC, "policy": {"type": "open_loop", "steps": 30}, "params": {"planner": "ilqr", "horizon": 0.2}}
+    run_dir = tmp_path / "run"
+    result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(run_dir))
+    assert result.returncode == 0 and "the sequence is complete" in result.stdout, result.stdout + result.stderr
+    rows = read_metrics(run_dir)["c0-s0"]
+    for linearized, searched in zip(rows[1::2], rows[2::2]):
+        assert searched["steps_done"] == linearized["steps_done"] + 1
+        assert searched["plan_cost"] <= linearized["plan_cost"] + 1e-9 * abs(linearized["plan_cost"])
+    with np.load(run_dir / "trials" / "c0-s0" / "best_policy.npz") as saved:
+        offsets, tracking = saved["offsets"], saved["tracking"]
+    assert tracking[:, -1].max() == 0.0
+    assert tracking[:, TRACKING_COLUMNS.index("end_effector_error")].mean() < 0.05
+    [replayed] = run_job(
+        resolve(ImitateConfig(**WALK)),
+        OpenLoopPolicy(steps=30),
+        Simulate(start=np.zeros(0), offsets=offsets, sigma=0.0, noise_seed=0),
+    )
+    assert isinstance(replayed, Simulated) and not replayed.ended
+    np.testing.assert_array_equal(replayed.tracking, tracking)
 
 
 def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_the_logged_errors(tmp_path):
@@ -73,7 +103,7 @@ def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_t
 
 def _planned(planner: str, costs: list[float], **params) -> np.ndarray:
     """The plan `planner` makes of samples whose actions are all equal to their cost."""
-    shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=0.5)
+    shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=0.5, state=StateSize(1, 1, 0))
     mpc = Mpc(MpcParams(planner=planner, horizon=1.0, samples=len(costs), root_cost=0.0, **params), shape)
     mpc.ask()
 
@@ -103,7 +133,9 @@ def test_the_planners_make_the_next_plan_of_the_best_a_weighted_mean_and_the_eli
 
 def test_the_horizon_is_in_seconds_whatever_the_control_rate():
     for frame_dt, steps in ((1 / 30, 15), (1 / 60, 30), (0.2, 2), (2.0, 1)):
-        shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=frame_dt)
+        shape = TrialShape(
+            225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=frame_dt, state=StateSize(1, 1, 0)
+        )
         [executed, first, *_] = Mpc(MpcParams(horizon=0.5), shape).ask()
         assert len(executed.offsets) == 1 and len(first.offsets) == steps + 1  # the step under way, then the horizon
 

@@ -273,7 +273,7 @@ def test_tracking_rows_round_trip_and_malformed_ones_are_rejected():
             "another width": good[:, :-1],
             "a NaN": _forged(good, (0, 1), np.nan),
             "a negative error": _forged(good, (0, 2), -0.1),
-            "a reward term above 1": _forged(good, (0, 6), 1.5),
+            "a reward term above 1": _forged(good, (0, terms.start), 1.5),
             "failed neither 0 nor 1": _forged(good, (0, -1), 0.5),
         }
         if job.kind is Collect:

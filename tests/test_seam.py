@@ -18,7 +18,7 @@ from workers.contract import wire
 
 
 def test_every_algorithm_module_declares_its_params_and_metrics():
-    assert set(algorithms.names()) == {"ars", "cma_es", "ilqr", "lqr", "mpc", "ppo", "samcon"}
+    assert set(algorithms.names()) == {"ars", "cma_es", "dagger", "ilqr", "lqr", "mpc", "ppo", "samcon"}
     for name in algorithms.names():
         spec = algorithms.get(name)
         assert isinstance(spec, AlgorithmSpec) and issubclass(spec.metrics, Metrics)

@@ -18,8 +18,10 @@ from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_dashboard import Recording
 from tests.test_resume import assert_same_results, checkpoint_written, killed_and_resumed, metrics_rows, write
 from workers.contract import wire
-from workers.contract.kinds import WIDTH, Record, Recorded, Simulate, Simulated
+from workers.contract.kinds import WIDTH, Record, Recorded
 from workers.contract.motion import REWARD_TERMS, TRACKING_ERRORS
+from workers.contract.planning import Simulate, Simulated
+from workers.contract.policies.base import StateSize
 from workers.contract.policies.feedback import FeedbackPolicy, a_hat_row
 from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.simulation.handlers import JobRunner
@@ -360,6 +362,7 @@ def test_samcon_keeps_the_cheapest_paths_and_those_that_fell_only_when_nothing_e
         env_steps=None,
         iterations=None,
         frame_dt=1 / 30,
+        state=StateSize(1, 1, 0),
     )
     samcon = Samcon(SamconParams(window=3, samples=4, keep=2, sigma=0.1), shape)
 

@@ -22,7 +22,7 @@ from tests.conftest import FAST_SWEEP, read_metrics, run_cli
 from tests.test_dashboard import Recording
 from workers.contract import wire
 from workers.contract.kinds import WIDTH, Evaluated, Recorded
-from workers.contract.motion import REWARD_TERMS, TRACKING_ERRORS, TRACKING_METRICS
+from workers.contract.motion import ERROR_UNITS, REWARD_TERMS, TRACKING_ERRORS, TRACKING_METRICS
 from workers.contract.policies import num_params
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.mlp import MlpPolicy
@@ -74,6 +74,11 @@ def test_every_method_reports_tracking_per_iteration_in_its_rows_and_on_the_dash
         assert len(plotted) == len(rows)
         assert all(_same(p, [row[k] for k in keys]) for p, row in zip(plotted, rows)), (view, plotted)
         assert any(c.startswith("SeriesLines:") for c in curves.static[f"/trials/{view}/c0-s0"])
+    [names] = curves.static_values["/trials/tracking/c0-s0:SeriesLines:names"]
+    units = {"m": ("root", "body", "end_effector"), "rad": ("root_rotation", "body_rotation", "joint_angle")}
+    named = {f"{error}_error ({unit})" for unit, errors in units.items() for error in errors}
+    assert names == [f"c0-s0 {n} ({ERROR_UNITS[n]})" for n in TRACKING_ERRORS] + ["c0-s0 success"]  # one per series
+    assert {f"c0-s0 {n}" for n in named | {"joint_velocity_error (rad/s)", "success"}} == set(names)
 
 
 def _iteration(algorithm, task, policy) -> tuple[list[wire.Result], dict]:
@@ -112,6 +117,7 @@ def test_the_means_are_over_every_episode_of_the_iteration_and_not_ppo_s_evaluat
         env_steps=None,
         iterations=2,
         frame_dt=info.frame_dt,
+        state=info.state,
     )
     results, tracking = _iteration(spec.build(spec.params.model_validate(params), shape), task, policy)
     if name == "ars":

@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from workers.contract.policies import PolicySpec
+from workers.contract.policies.base import StateSize
 from workers.contract.wire import Request, Result
 
 R = TypeVar("R", bound=Result)
@@ -135,6 +136,7 @@ class TrialShape:
     env_steps: int | None  # budget
     iterations: int | None  # budget
     frame_dt: float  # seconds a control step lasts
+    state: StateSize  # of the task's physics state
 
 
 P = TypeVar("P", bound=BaseModel)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from algorithms.common.interface import TrialShape
+
 RICCATI_ITERATIONS = 100_000
 RICCATI_TOLERANCE = 1e-12  # relative change of P that ends the iteration
 
@@ -32,6 +34,16 @@ def riccati(
     K = -np.linalg.solve(R + BtP @ B, BtP @ A)
     residual = float(np.abs(Q + A.T @ P @ A + A.T @ P @ B @ K - P).max())
     return K, P, residual
+
+
+def quadratic_costs(
+    shape: TrialShape, position: float, velocity: float, action: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The diagonals of Q (on the state's tangent: `position` on its nv position entries, `velocity`
+    on the velocities and activations) and R."""
+    q = np.full(2 * shape.state.nv + shape.state.na, velocity)
+    q[: shape.state.nv] = position
+    return q, np.full(shape.act_dim, action)
 
 
 def trajectory_cost(residuals: np.ndarray, actions: np.ndarray, q: np.ndarray, r: np.ndarray, qf: np.ndarray) -> float:

@@ -18,15 +18,16 @@ FROM_CLIP_START = {"time": 0.0}  # reset options that start a tracking task's ep
 # `Reward` below), and whether the step failed ProtoMotions' rule (1.0) or not (0.0). Every result
 # that runs episodes on a tracking task carries such rows (workers/contract/kinds.py);
 # workers/simulation/motion/imitate.py says how each is measured.
-TRACKING_ERRORS = (
-    "root_error",
-    "root_rotation_error",
-    "body_error",
-    "body_rotation_error",
-    "joint_angle_error",
-    "joint_velocity_error",
-    "end_effector_error",
-)
+ERROR_UNITS = {
+    "root_error": "m",
+    "root_rotation_error": "rad",
+    "body_error": "m",
+    "body_rotation_error": "rad",
+    "joint_angle_error": "rad",
+    "joint_velocity_error": "rad/s",
+    "end_effector_error": "m",
+}
+TRACKING_ERRORS = tuple(ERROR_UNITS)
 REWARD_TERMS = ("pose_reward", "velocity_reward", "end_effector_reward", "root_reward", "com_reward")
 TRACKING_COLUMNS = (*TRACKING_ERRORS, *REWARD_TERMS, "failed")
 # What a trial's metrics rows add on a tracking task: each error's and term's mean, and `success`,

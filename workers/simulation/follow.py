@@ -6,8 +6,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from workers.contract.kinds import WIDTH, Follow, Followed
+from workers.contract.kinds import WIDTH
 from workers.contract.motion import FROM_CLIP_START
+from workers.contract.planning import Follow, Followed
 from workers.simulation.collect import STATE_SPEC, state_size
 from workers.simulation.tasks import Task
 

@@ -23,25 +23,22 @@ from workers.contract.kinds import (
     Collected,
     Evaluate,
     Evaluated,
-    Follow,
-    Followed,
-    Linearize,
-    Linearized,
     Perturb,
     Ping,
     Pong,
     Record,
     Recorded,
-    Simulate,
-    Simulated,
+    Visit,
+    Visited,
 )
+from workers.contract.planning import Follow, Followed, Linearize, Linearized, Simulate, Simulated
 from workers.contract.policies import PolicySpec, num_params, policy_type, unflatten
 from workers.contract.policies.base import Acting, Actor
 from workers.contract.tasks import TaskSpec
 from workers.simulation.collect import run_slot, state_size
 from workers.simulation.follow import follow
 from workers.simulation.linearize import linearize
-from workers.simulation.rollout import evaluate, record_episode
+from workers.simulation.rollout import evaluate, record_episode, visit
 from workers.simulation.samcon import simulate_window
 from workers.simulation.tasks import Task
 
@@ -102,6 +99,13 @@ def check_states(task: Task, states: list[np.ndarray]) -> None:
 @handles(Evaluate)
 def _evaluate(task: Task, spec: PolicySpec, requests: Sequence[Evaluate]) -> list[Evaluated]:
     return [evaluate(task, actor(task, spec, r.params, r.obs_mean, r.obs_std, r.obs_clip), r.seeds) for r in requests]
+
+
+@handles(Visit)
+def _visit(task: Task, spec: PolicySpec, requests: Sequence[Visit]) -> list[Visited]:
+    first = requests[0]  # the policy is shared by the job's requests
+    policy = actor(task, spec, first.params, first.obs_mean, first.obs_std, 0.0)
+    return [visit(task, policy, r.seeds, r.every) for r in requests]
 
 
 @handles(Collect)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from workers.contract.kinds import Linearize, Linearized
+from workers.contract.planning import Linearize, Linearized
 from workers.simulation.collect import STATE_SPEC, state_size
 from workers.simulation.tasks import Task
 

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import mujoco
 import numpy as np
 
-from workers.contract.kinds import WIDTH, Evaluated, Recorded
+from workers.contract.kinds import WIDTH, Evaluated, Recorded, Visited
 from workers.contract.policies.base import Actor
+from workers.simulation.collect import STATE_SPEC, state_size
 from workers.simulation.motion.imitate import episode_row
 from workers.simulation.tasks import Task
 
@@ -77,19 +79,36 @@ def record_episode(task: Task, policy: Actor, seed: int) -> Recorded:
 
 def evaluate(task: Task, policy: Actor, seeds: np.ndarray) -> Evaluated:
     """One episode per seed, in order."""
+    return visit(task, policy, seeds, every=0).episodes
+
+
+def visit(task: Task, policy: Actor, seeds: np.ndarray, every: int) -> Visited:
+    """One episode per seed, in order, keeping every `every`-th step's state and observation (0:
+    none)."""
     max_steps, obs_dim = task.info.max_episode_steps, task.info.obs_dim
+    model, data = task.env.model, task.env.data
     returns = np.zeros(len(seeds))
     lengths = np.zeros(len(seeds), dtype=np.int64)
     observations = np.empty((len(seeds) * max_steps, obs_dim))
-    rows = []
+    rows, states, kept = [], [], []
     used = 0
+
+    def frame(i: int) -> None:
+        if every and i % every == 0:
+            states.append(np.empty(state_size(task)))
+            mujoco.mj_getState(model, data, states[-1], STATE_SPEC)
+            kept.append(used + i)
+
     for i, seed in enumerate(seeds):
-        returns[i], lengths[i], row = run_episode(task, policy, seed, observations[used:])
+        returns[i], lengths[i], row = run_episode(task, policy, seed, observations[used:], frame if every else None)
+        if kept and kept[-1] == used + lengths[i]:  # the state after the last step: nothing acted from it
+            states.pop()
+            kept.pop()
         rows.append(row)
         used += lengths[i]
     seen = observations[:used]
     mean = seen.mean(axis=0)
-    return Evaluated(
+    episodes = Evaluated(
         returns=returns,
         lengths=lengths,
         obs_count=int(used),
@@ -97,3 +116,5 @@ def evaluate(task: Task, policy: Actor, seeds: np.ndarray) -> Evaluated:
         obs_m2=((seen - mean) ** 2).sum(axis=0),
         tracking=np.array(rows).reshape(-1, WIDTH),  # (0, WIDTH) off tracking tasks, whose rows are empty
     )
+    state_rows = np.array(states).reshape(len(states), state_size(task))
+    return Visited(episodes=episodes, states=state_rows, obs=observations[kept])

@@ -1,0 +1,323 @@
+"""DAgger (Ross, Gordon and Bagnell 2011): an MLP student distilled from an iLQR planner, so that a
+controller runs at simulation speed without one.
+
+Every DAgger iteration runs the student from `episodes` seeded resets (a `visit` job: on a tracking
+task with `reference_init`, each from a seeded time of the clip) and keeps every `every`-th state it
+acted from; `states` of them, drawn without replacement, are labelled by the expert: iLQR
+(algorithms/common/lq.py) over `horizon` seconds from that state, `expert_iterations` iterations
+from the zero plan (a tracking task's reference PD targets alone), on the quadratic cost of the
+state's deviation from the task's target (a tracking task's reference state), as mpc's ilqr
+planner; the label is its plan's first action. The labels join the dataset with the observations
+they answer, and the student is trained on all of it: mean squared error, Adam, `epochs` passes in
+minibatches of `batch_size`, its observation normalizer the dataset's statistics.
+
+A DAgger iteration is 2 + 2 x `expert_iterations` of the trial's iterations: the visit, the zero
+plans' rollouts (a `follow` each), then per expert iteration the linearizations (a `linearize` per
+step of each plan) and the line search (a `follow` per step size per plan, 0 among them: the plan
+itself, so no plan's cost rises). The visit's rows carry the student's returns and tracking
+metrics; `best` is the student with the highest mean return of a visit, `latest` the current one.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
+from algorithms.common.lq import Regularization, quadratic_costs, regularized_backward_pass, trajectory_cost
+from algorithms.common.tracking import tracking_means
+from workers.contract.kinds import WIDTH, Visit, Visited
+from workers.contract.planning import Follow, Followed, Linearize, Linearized
+from workers.contract.policies import layout, pack
+from workers.contract.wire import Request, Result
+
+
+class DaggerParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    episodes: int = Field(8, ge=1, le=10_000, description="student episodes per DAgger iteration, seeded resets")
+    every: int = Field(3, ge=1, le=100_000, description="control steps between the states kept of an episode")
+    states: int = Field(64, ge=1, le=100_000, description="states labelled per DAgger iteration (at most those kept)")
+    horizon: float = Field(0.5, gt=0, le=30, description="seconds the expert plans ahead (at least one control step)")
+    expert_iterations: int = Field(3, ge=1, le=100, description="the expert's iLQR iterations per label, from zero")
+    position_cost: float = Field(1.0, ge=0, description="the expert's Q on the position tangent")
+    velocity_cost: float = Field(0.01, ge=0, description="the expert's Q on the velocities and activations")
+    action_cost: float = Field(0.01, gt=0, description="the expert's R on the actions")
+    line_search: int = Field(8, ge=1, le=64, description="the expert's step sizes besides 0, 1 down to 1e-3")
+    epochs: int = Field(20, ge=1, le=10_000, description="passes over the dataset per DAgger iteration")
+    batch_size: int = Field(256, ge=1, le=1_000_000, description="samples per minibatch")
+    lr: float = Field(1e-3, gt=0, description="Adam's learning rate")
+
+
+@dataclass(frozen=True)
+class DaggerMetrics(Metrics):
+    dataset: int = reported("labelled samples so far")
+    label_cost: float | None = internal("the expert's mean plan cost over the states it labels")
+    train_loss: float | None = internal("the student's mean squared error over its last epoch")
+
+
+@dataclass
+class _Labelling:
+    """The expert's plans, one per state being labelled (H control steps each)."""
+
+    starts: np.ndarray  # (M, integration state)
+    obs: np.ndarray  # (M, obs_dim): what the student saw there
+    done: int = 0  # iLQR iterations taken
+    states: np.ndarray | None = None  # (M, H + 1, integration state) along each plan
+    points: np.ndarray | None = None  # (M, H + 1, nq + nv + na)
+    residuals: np.ndarray | None = None  # (M, H + 1, 2 nv + na)
+    actions: np.ndarray | None = None  # (M, H, act_dim)
+    gains: tuple[np.ndarray, np.ndarray] | None = None  # k (M, H, act_dim), K (M, H, act_dim, n): to search along
+    regularization: np.ndarray | None = None  # (M, 2): each plan's mu and its rate
+
+
+class Dagger:
+    def __init__(self, params: DaggerParams, shape: TrialShape):
+        self.params, self.shape = params, shape
+        self.horizon = max(1, round(params.horizon / shape.frame_dt))
+        self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
+        self.alphas = np.concatenate([[0.0], 10.0 ** np.linspace(0.0, -3.0, params.line_search)])
+        torch_seed, own_seed = np.random.SeedSequence(shape.seed).spawn(2)
+        self.torch_rng = torch.Generator().manual_seed(int(torch_seed.generate_state(1)[0]))
+        self.rng = np.random.default_rng(own_seed)
+        sizes = [shape.obs_dim, *getattr(shape.policy, "hidden", []), shape.act_dim]
+        layers: list[torch.nn.Module] = []
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+            layers += [torch.nn.Linear(fan_in, fan_out, dtype=torch.float64), torch.nn.Tanh()]
+        self.student = torch.nn.Sequential(*layers[:-1])  # no tanh on the output
+        linears = [m for m in self.student if isinstance(m, torch.nn.Linear)]
+        for linear in linears:
+            torch.nn.init.orthogonal_(linear.weight, 2**0.5, generator=self.torch_rng)
+            torch.nn.init.zeros_(linear.bias)
+        torch.nn.init.orthogonal_(linears[-1].weight, 0.01, generator=self.torch_rng)  # near zero: PD alone
+        self.optimizer = torch.optim.Adam(self.student.parameters(), lr=params.lr)
+        self.data_obs, self.data_labels = np.zeros((0, shape.obs_dim)), np.zeros((0, shape.act_dim))
+        self.obs_mean, self.obs_std = np.zeros(shape.obs_dim), np.ones(shape.obs_dim)
+        self.labelling: _Labelling | None = None
+        self.tracked = False
+        self.best_policy: Policy | None = None
+
+    # -- asking --------------------------------------------------------------------------------
+
+    def ask(self) -> Sequence[Request]:
+        p, job = self.params, self.labelling
+        if job is None:
+            seeds = self.rng.integers(0, 2**31, size=p.episodes, dtype=np.int64)
+            return [
+                Visit(params=self._flat(), obs_mean=self.obs_mean, obs_std=self.obs_std, seeds=seeds, every=p.every)
+            ]
+        H, nu = self.horizon, self.shape.act_dim
+        if job.actions is None:  # the zero plans
+            none = np.zeros((0, 0, 0)), np.zeros((0, 0))
+            return [Follow(start=s, actions=np.zeros((H, nu)), gains=none[0], states=none[1]) for s in job.starts]
+        assert job.states is not None and job.points is not None
+        if job.gains is None:
+            return [
+                Linearize(start=job.states[j, i], action=job.actions[j, i])
+                for j in range(len(job.starts))
+                for i in range(H)
+            ]
+        k, K = job.gains
+        return [
+            Follow(start=s, actions=job.actions[j] + alpha * k[j], gains=K[j], states=job.points[j, :H])
+            for j, s in enumerate(job.starts)
+            for alpha in self.alphas
+        ]
+
+    # -- telling -------------------------------------------------------------------------------
+
+    def tell(self, answers: Sequence[Result]) -> Told:
+        job = self.labelling
+        if job is None:
+            [visited] = expect(answers, Visited)
+            return self._visited(visited)
+        if job.actions is None:
+            followed = expect(answers, Followed)
+            self._plans(job, followed)
+            job.regularization = np.tile([0.0, 1.0], (len(followed), 1))
+            return Told(self._metrics(0, sum(len(f.actions) for f in followed), job), ())
+        if job.gains is None:
+            return self._linearized(job, expect(answers, Linearized))
+        return self._searched(job, expect(answers, Followed))
+
+    def _visited(self, visited: Visited) -> Told:
+        p, episodes = self.params, visited.episodes
+        self.tracked = len(episodes.tracking) > 0
+        chosen = np.sort(self.rng.choice(len(visited.states), size=min(p.states, len(visited.states)), replace=False))
+        self.labelling = _Labelling(starts=visited.states[chosen], obs=visited.obs[chosen])
+        mean_return = float(episodes.returns.mean())
+        best = self.best_policy
+        improved = best is None or best.mean_return is None or mean_return > best.mean_return
+        if improved:
+            self.best_policy = self._policy(mean_return)
+        metrics = DaggerMetrics(
+            episodes=len(episodes.returns),
+            env_steps=int(episodes.lengths.sum()),
+            best_return=self.best_policy.mean_return if self.best_policy else None,
+            mean_return=mean_return,
+            dataset=len(self.data_labels),
+            label_cost=None,
+            train_loss=None,
+            tracking=tracking_means(episodes.tracking, self.tracked),
+        )
+        return Told(metrics, ("best",) if improved else ())
+
+    def _plans(self, job: _Labelling, followed: Sequence[Followed]) -> None:
+        """Each plan, from the follow that rolled it out."""
+        for name in ("states", "points", "residuals", "actions"):
+            setattr(job, name, np.stack([getattr(f, name) for f in followed]))
+
+    def _linearized(self, job: _Labelling, linear: list[Linearized]) -> Told:
+        assert job.residuals is not None and job.actions is not None and job.regularization is not None
+        M, H = len(job.starts), self.horizon
+        A = np.stack([r.A for r in linear]).reshape(M, H, *linear[0].A.shape)
+        B = np.stack([r.B for r in linear]).reshape(M, H, *linear[0].B.shape)
+        n, nu = A.shape[-1], B.shape[-1]
+        k, K = np.zeros((M, H, nu)), np.zeros((M, H, nu, n))  # past mu's bound: no step along it
+        for j in range(M):
+            mu = self._mu(job.regularization[j])
+            backward = regularized_backward_pass(
+                A[j], B[j], job.residuals[j], job.actions[j], self.q, self.r, self.q, mu
+            )
+            job.regularization[j] = mu.state()
+            if backward is not None:
+                k[j], K[j] = backward.k, backward.K
+        job.gains = (k, K)
+        return Told(self._metrics(0, M * H * (n + nu + 1), job), ())
+
+    def _searched(self, job: _Labelling, candidates: list[Followed]) -> Told:
+        assert job.regularization is not None
+        M, S = len(job.starts), len(self.alphas)
+        costs = np.array([self._cost(f) if not f.diverged else np.inf for f in candidates]).reshape(M, S)
+        best = np.argmin(costs, axis=1)  # the first of equals: the plan itself
+        for j in range(M):
+            mu = self._mu(job.regularization[j])
+            mu.fall() if best[j] else mu.rise()
+            job.regularization[j] = mu.state()
+        self._plans(job, [candidates[j * S + best[j]] for j in range(M)])
+        job.gains, job.done = None, job.done + 1
+        env_steps = sum(len(f.actions) for f in candidates)
+        if job.done < self.params.expert_iterations:
+            return Told(self._metrics(0, env_steps, job), ())
+        assert job.actions is not None
+        self.data_obs = np.vstack([self.data_obs, job.obs])
+        self.data_labels = np.vstack([self.data_labels, job.actions[:, 0]])
+        loss = self._train()
+        metrics = self._metrics(0, env_steps, job, loss)
+        self.labelling = None
+        return Told(metrics, ("latest",))
+
+    def _cost(self, followed: Followed) -> float:
+        return trajectory_cost(followed.residuals, followed.actions, self.q, self.r, self.q)
+
+    def _mu(self, state: np.ndarray) -> Regularization:
+        mu = Regularization(0.0, 1.6, 1e-6, 1e10)  # iLQG's schedule, as mpc's ilqr planner
+        mu.load(list(state))
+        return mu
+
+    def _train(self) -> float:
+        """Fit the student to the whole dataset; its mean squared error over the last epoch."""
+        p = self.params
+        self.obs_mean = self.data_obs.mean(axis=0)
+        std = self.data_obs.std(axis=0)
+        self.obs_std = np.where(std < 1e-8, 1.0, std)
+        x = torch.from_numpy((self.data_obs - self.obs_mean) / self.obs_std)
+        y = torch.from_numpy(self.data_labels)
+        total = 0.0
+        for _ in range(p.epochs):
+            total = 0.0
+            for batch in torch.randperm(len(x), generator=self.torch_rng).split(p.batch_size):
+                loss = torch.nn.functional.mse_loss(self.student(x[batch]), y[batch])
+                self.optimizer.zero_grad()
+                loss.backward()
+                self.optimizer.step()
+                total += loss.item() * len(batch)
+        return total / len(x)
+
+    def _metrics(self, episodes: int, env_steps: int, job: _Labelling, loss: float | None = None) -> DaggerMetrics:
+        assert job.residuals is not None and job.actions is not None
+        label_cost = float(
+            np.mean([trajectory_cost(r, a, self.q, self.r, self.q) for r, a in zip(job.residuals, job.actions)])
+        )
+        return DaggerMetrics(
+            episodes=episodes,
+            env_steps=env_steps,
+            best_return=self.best_policy.mean_return if self.best_policy else None,
+            mean_return=None,
+            dataset=len(self.data_labels),
+            label_cost=label_cost,
+            train_loss=loss,
+            tracking=tracking_means(np.zeros((0, WIDTH)), self.tracked),
+        )
+
+    # -- the student ---------------------------------------------------------------------------
+
+    def _flat(self) -> np.ndarray:
+        spec, shape = self.shape.policy, self.shape
+        tensors = [
+            t.detach().numpy() for m in self.student if isinstance(m, torch.nn.Linear) for t in (m.weight, m.bias)
+        ]
+        names = [name for name, _ in layout(spec, shape.obs_dim, shape.act_dim)]
+        return pack(spec, shape.obs_dim, shape.act_dim, dict(zip(names, tensors)))
+
+    def _policy(self, mean_return: float | None) -> Policy:
+        state = copy.deepcopy({"student": self.student.state_dict()})
+        return Policy(self._flat(), self.obs_mean.copy(), self.obs_std.copy(), mean_return, {}, state)
+
+    def stop(self) -> str | None:
+        return None
+
+    def policies(self) -> dict[str, Policy]:
+        return {"latest": self._policy(None)} | ({} if self.best_policy is None else {"best": self.best_policy})
+
+    def state_dict(self) -> dict[str, Any]:
+        return copy.deepcopy(
+            {
+                "rng": self.rng.bit_generator.state,
+                "torch_rng": self.torch_rng.get_state(),
+                "student": self.student.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "data": [self.data_obs, self.data_labels],
+                "normalizer": [self.obs_mean, self.obs_std],
+                "labelling": None if self.labelling is None else _plain(self.labelling),
+                "tracked": self.tracked,
+                "best_policy": None if self.best_policy is None else dataclasses.asdict(self.best_policy),
+            }
+        )
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        state = copy.deepcopy(state)
+        self.rng.bit_generator.state = state["rng"]
+        self.torch_rng.set_state(state["torch_rng"])
+        self.student.load_state_dict(state["student"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.data_obs, self.data_labels = state["data"]
+        self.obs_mean, self.obs_std = state["normalizer"]
+        job = state["labelling"]
+        if job is not None:
+            gains = job.pop("gains")
+            job = _Labelling(**job, gains=None if gains is None else (gains[0], gains[1]))
+        self.labelling = job
+        self.tracked = bool(state["tracked"])
+        self.best_policy = None if state["best_policy"] is None else Policy(**state["best_policy"])
+
+
+def _plain(job: _Labelling) -> dict[str, Any]:
+    plain = vars(job).copy()
+    plain["gains"] = None if job.gains is None else list(job.gains)
+    return plain
+
+
+ALGORITHM = AlgorithmSpec(
+    summary="DAgger: an MLP student distilled from an iLQR planner on the states it visits",
+    params=DaggerParams,
+    metrics=DaggerMetrics,
+    build=Dagger,
+    policies=("mlp",),
+)

@@ -1,0 +1,11 @@
+# Terrain Runner's feedback around the iLQR planner's 10 s walk: delta a = U V delta s + a_hat,
+# U V of rank 3, found by CMA-ES on pushed starts of three walk cycles, as walk-mpc-feedback.yaml
+# does around predictive sampling's. First run the planner:
+#   choreograph run experiments/walk-mpc-ilqr.yaml --run-dir runs/walk-mpc-ilqr
+name: walk-mpc-ilqr-feedback
+algorithm: cma_es
+task: {imitate: walk, reference_init: false, perturb_start: 0.3, episode_seconds: 3.8}
+policy: {type: feedback, a_hat: ../runs/walk-mpc-ilqr/trials/c0-s0, rank: 3}
+seeds: [0]
+budget: {iterations: 100}
+params: {sigma0: 0.05, popsize: 16, eval_episodes: 8, normalize_obs: false}
