@@ -87,7 +87,7 @@ class MpcParams(BaseModel):
     temperature: float = Field(0.1, gt=0, description="mppi: the weights' lambda, in units of cost")
     elites: int = Field(8, ge=1, description="cem: the lowest-cost samples averaged")
     position_cost: float = Field(1.0, ge=0, description="ilqr: Q's diagonal on the position tangent")
-    velocity_cost: float = Field(0.01, ge=0, description="ilqr: Q's diagonal on the velocities and activations")
+    velocity_cost: float = Field(0.003, ge=0, description="ilqr: Q's diagonal on the velocities and activations")
     action_cost: float = Field(0.01, gt=0, description="ilqr: R's diagonal on the actions")
     line_search: int = Field(8, ge=1, le=64, description="ilqr: step sizes tried besides 0, 1 down to 1e-3")
 

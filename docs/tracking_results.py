@@ -68,12 +68,15 @@ def sections(runs: list[dict], out: Path) -> list[str]:
     mpc = [r for r in runs if r["algorithm"] == "mpc"]
     feedback = [r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"]
     ppo = [r for r in runs if r["algorithm"] == "ppo"]
+    dagger = [r for r in runs if r["algorithm"] == "dagger"]
     if samcon:
         lines += _samcon(samcon)
     if mpc:
         lines += _mpc(mpc)
     if feedback:
         lines += _feedback(feedback)
+    if dagger:
+        lines += _dagger(dagger)
     for run in ppo:
         lines += _ppo(run, out)
     return lines + _pictures(runs, out)
@@ -248,6 +251,39 @@ def _feedback(runs: list[dict]) -> list[str]:
             f"| {task.perturb_start:g} | {cycles:.1f} ({seconds:.1f} s) | {shape} "
             f"| {closed} | {opened} | {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
+        )
+    return [*lines, ""]
+
+
+def _dagger(runs: list[dict]) -> list[str]:
+    lines = [
+        "## DAgger: an MLP distilled from iLQR",
+        "",
+        f"The best student (the highest mean return of a visit) on {len(HELD_OUT_SEEDS)} starts the training never",
+        "saw, at seeded times of the clip (reference state initialization), for the task's `episode_seconds`: the",
+        "share that reach the episode's end without a fall, and the mean length.",
+        "",
+        "| sweep file | DAgger iterations | labels | episode (s) | student: reached the end, mean length "
+        "| env steps of training | wall time |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        folder, config, task = _trial(run)
+        info = task_info(task)
+        with np.load(folder / "best_policy.npz") as saved:
+            names = [name for name, _ in layout(config.policy, info.obs_dim, info.act_dim)]
+            params = np.concatenate([saved[name].ravel() for name in names])
+            normalizer = {"obs_mean": saved["obs_mean"], "obs_std": saved["obs_std"]}
+        request = Evaluate(params=params, seeds=HELD_OUT_SEEDS, **normalizer)
+        [done] = _run(wire.Job(job_id="docs/dagger", task=task, policy=config.policy, requests=(request,)))
+        assert isinstance(done, Evaluated)
+        rows = run["trials"][0]
+        visits = [r for r in rows if r.get("mean_return") is not None]
+        whole = np.mean(done.lengths == info.max_episode_steps)
+        lines.append(
+            f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {rows[-1]['dataset']:,} "
+            f"| {info.max_episode_steps * info.frame_dt:.1f} | {whole:.0%}, {done.lengths.mean():.0f} steps "
+            f"| {rows[-1]['env_steps']:,} | {rows[-1]['elapsed_s']:.0f} s |"
         )
     return [*lines, ""]
 

@@ -6,7 +6,7 @@ task: {imitate: run, reference_init: false}
 policy: {type: open_loop, steps: 300}
 seeds: [0]
 budget: {iterations: 601}
-params: {planner: ilqr, horizon: 0.5, position_cost: 1.0, velocity_cost: 0.01, action_cost: 0.01}
+params: {planner: ilqr, horizon: 0.5, position_cost: 1.0, velocity_cost: 0.003, action_cost: 0.01}
 sweep:
   zip:
     task.imitate: [run, jump, spinkick, cartwheel, backflip]
