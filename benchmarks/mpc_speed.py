@@ -2,16 +2,19 @@
 compute per simulated second (MJPC's testspeed figure). Prints both for each planner (medians of
 alternated repeats) in one go.
 
-    .venv/bin/python benchmarks/mpc_speed.py [--json FILE]    # or: make bench   (about 4 minutes on 2 cores)
+    .venv/bin/python benchmarks/mpc_speed.py [--json FILE]    # or: make bench   (about 2 minutes on 2 cores)
 
-1. utilization = run env-steps/s / (2 x bare env-steps/s)
+1. utilization = run env-steps/s / (2 x bare env-steps/s), for predictive sampling (iLQR's
+   linearizations step MuJoCo alone, without the task's reward and observation, so its env steps
+   are cheaper than the bare one and the ratio would mean nothing)
    run:  `choreograph run --workers 2` (as `python -m orchestrator.cli`, so the code beside this
          script runs) of experiments/walk-mpc.yaml and experiments/walk-mpc-ilqr.yaml for STEPS
          control steps; env steps (every sample's, rollout's, linearization's and executed step's)
          from summary.json over the trial's elapsed time.
    bare: the tracking task's own step (`Imitation.step`, walk, zero actions) in this process.
-   Every step of the run is a step of that task, so the ratio is what the rest costs: the
-   coordinator's planning, the jobs' encoding and dispatch, setting each sample's start state.
+   Every step of predictive sampling's run is a step of that task, so the ratio is what the rest
+   costs: the coordinator's planning, the jobs' encoding and dispatch, setting each sample's start
+   state.
 2. core-seconds per simulated second = 2 x the run's elapsed time / (STEPS / 30 Hz); the issue's
    target is <= 30 (MJPC's tracking demo: about 800 on 8 cores, issue 23).
 """
@@ -106,16 +109,15 @@ def main() -> None:
     print(f"tracking task's step alone, one core: {bare:,.0f} env steps/s")
     for planner, (sweep, _) in SWEEPS.items():
         run_rate = statistics.median(r["steps"] / r["seconds"] for r in runs[planner])
-        utilization = run_rate / (WORKERS * bare)
         core_seconds = statistics.median(WORKERS * r["seconds"] / simulated for r in runs[planner])
         print(f"mpc {planner} ({sweep.name}, {STEPS} control steps, {WORKERS} workers): {run_rate:,.0f} env steps/s")
-        print(
-            f"  utilization = run / ({WORKERS} x bare): {utilization:.2f}   (medians of {REPEATS} alternated repeats)"
-        )
-        print(f"  core-seconds per simulated second: {core_seconds:.1f}   (target <= 30)")
         name = "mpc" if planner == "predictive_sampling" else f"mpc {planner}"
-        details = {"run env steps/s": run_rate, "bare env steps/s": bare}
-        figures.add(f"{name} utilization", utilization, "ratio", None, details)
+        if planner == "predictive_sampling":  # every env step of its run is a step of the task
+            utilization = run_rate / (WORKERS * bare)
+            print(f"  utilization = run / ({WORKERS} x bare): {utilization:.2f}   (medians of {REPEATS} repeats)")
+            details = {"run env steps/s": run_rate, "bare env steps/s": bare}
+            figures.add(f"{name} utilization", utilization, "ratio", None, details)
+        print(f"  core-seconds per simulated second: {core_seconds:.1f}   (target <= 30)")
         figures.add(f"{name} core-seconds per simulated second", core_seconds, "core-s/s", 30.0)
     figures.write(args.json)
 
