@@ -31,7 +31,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
-from algorithms.common.lq import Regularization, quadratic_costs, regularized_backward_pass, trajectory_cost
+from algorithms.common.lq import Regularization, quadratic_costs, regularized_backward_pass, step_sizes, trajectory_cost
 from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import WIDTH, Visit, Visited
 from workers.contract.planning import Follow, Followed, Linearize, Linearized
@@ -82,7 +82,7 @@ class Dagger:
         self.params, self.shape = params, shape
         self.horizon = max(1, round(params.horizon / shape.frame_dt))
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
-        self.alphas = np.concatenate([[0.0], 10.0 ** np.linspace(0.0, -3.0, params.line_search)])
+        self.alphas = step_sizes(params.line_search, plan_itself=True)
         torch_seed, own_seed = np.random.SeedSequence(shape.seed).spawn(2)
         self.torch_rng = torch.Generator().manual_seed(int(torch_seed.generate_state(1)[0]))
         self.rng = np.random.default_rng(own_seed)
@@ -114,8 +114,7 @@ class Dagger:
             ]
         H, nu = self.horizon, self.shape.act_dim
         if job.actions is None:  # the zero plans
-            none = np.zeros((0, 0, 0)), np.zeros((0, 0))
-            return [Follow(start=s, actions=np.zeros((H, nu)), gains=none[0], states=none[1]) for s in job.starts]
+            return [Follow(start=s, actions=np.zeros((H, nu))) for s in job.starts]
         assert job.states is not None and job.points is not None
         if job.gains is None:
             return [
@@ -217,7 +216,7 @@ class Dagger:
         return trajectory_cost(followed.residuals, followed.actions, self.q, self.r, self.q)
 
     def _mu(self, state: np.ndarray) -> Regularization:
-        mu = Regularization(0.0, 1.6, 1e-6, 1e10)  # iLQG's schedule, as mpc's ilqr planner
+        mu = Regularization()  # iLQG's schedule, as mpc's ilqr planner
         mu.load(list(state))
         return mu
 

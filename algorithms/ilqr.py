@@ -41,7 +41,14 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
-from algorithms.common.lq import Backward, Regularization, quadratic_costs, regularized_backward_pass, trajectory_cost
+from algorithms.common.lq import (
+    Backward,
+    Regularization,
+    quadratic_costs,
+    regularized_backward_pass,
+    step_sizes,
+    trajectory_cost,
+)
 from algorithms.common.tracking import tracking_means
 from workers.contract.planning import Follow, Followed, Linearize, Linearized
 from workers.contract.policies import pack
@@ -92,7 +99,7 @@ class Ilqr:
             raise ValueError("ilqr computes a time_varying policy")
         self.params, self.shape, self.spec = params, shape, shape.policy
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
-        self.alphas = 10.0 ** np.linspace(0.0, -3.0, params.line_search)
+        self.alphas = step_sizes(params.line_search)
         self.trajectory: _Trajectory | None = None
         self.linear: tuple[np.ndarray, np.ndarray] | None = None  # A, B along the trajectory
         self.backward: Backward | None = None
@@ -107,12 +114,7 @@ class Ilqr:
     def ask(self) -> Sequence[Request]:
         start, seed, steps = np.zeros(0), self.shape.seed % 2**31, self.spec.steps
         if self.trajectory is None:
-            none = np.zeros((0, 0, 0)), np.zeros((0, 0))
-            return [
-                Follow(
-                    start=start, seed=seed, actions=np.zeros((steps, self.shape.act_dim)), gains=none[0], states=none[1]
-                )
-            ]
+            return [Follow(start=start, seed=seed, actions=np.zeros((steps, self.shape.act_dim)))]
         trajectory = self.trajectory
         if self.backward is None:
             return [Linearize(start=trajectory.states[t], action=trajectory.actions[t]) for t in range(steps)]

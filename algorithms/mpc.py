@@ -56,6 +56,7 @@ from algorithms.common.lq import (
     Regularization,
     quadratic_costs,
     regularized_backward_pass,
+    step_sizes,
     trajectory_cost,
 )
 from algorithms.common.tracking import open_loop, tracking_means
@@ -263,17 +264,15 @@ class IlqrMpc(_Receding):
     def __init__(self, params: MpcParams, shape: TrialShape):
         super().__init__(params, shape)
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
-        self.alphas = np.concatenate([[0.0], 10.0 ** np.linspace(0.0, -3.0, params.line_search)])
-        self.mu = Regularization(0.0, 1.6, 1e-6, 1e10)  # iLQG's schedule
+        self.alphas = step_sizes(params.line_search, plan_itself=True)
+        self.mu = Regularization()  # iLQG's schedule
         self.plan: _Plan | None = None
         self.backward: Backward | None = None  # the plan's, once linearized
 
     def ask(self) -> Sequence[Request]:
         H, nu, start = self.horizon, self.shape.act_dim, self.done.start
         if self.plan is None:  # the zero plan, no gains
-            return [
-                Follow(start=start, actions=np.zeros((H + 1, nu)), gains=np.zeros((0, 0, 0)), states=np.zeros((0, 0)))
-            ]
+            return [Follow(start=start, actions=np.zeros((H + 1, nu)))]
         plan = self.plan
         if self.backward is None:
             return [Linearize(start=plan.states[i], action=plan.actions[i]) for i in range(1, H + 1)]

@@ -36,6 +36,12 @@ def riccati(
     return K, P, residual
 
 
+def step_sizes(count: int, plan_itself: bool = False) -> np.ndarray:
+    """A line search's step sizes, 1 down to 1e-3 (Tassa et al.'s), after 0 (the plan itself) where asked."""
+    sizes = 10.0 ** np.linspace(0.0, -3.0, count)
+    return np.concatenate([[0.0], sizes]) if plan_itself else sizes
+
+
 def quadratic_costs(
     shape: TrialShape, position: float, velocity: float, action: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +110,7 @@ class Regularization:
     """Tassa's schedule for mu: on a failure mu grows by a rate that itself grows by `factor`; on a
     success it shrinks likewise, to 0 below `low`; past `high` the optimization gives up."""
 
-    def __init__(self, mu: float, factor: float, low: float, high: float):
+    def __init__(self, mu: float = 0.0, factor: float = 1.6, low: float = 1e-6, high: float = 1e10):  # iLQG's
         self.mu, self.delta = mu, 1.0
         self.factor, self.low, self.high = factor, low, high
 

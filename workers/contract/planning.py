@@ -179,8 +179,8 @@ class Follow(Request):
     start: Vector
     seed: int = Field(0, ge=0, lt=2**31)
     actions: Matrix  # (steps, act_dim)
-    gains: Tensor3  # (steps, act_dim, 2 nv + na), or (0, 0, 0)
-    states: Matrix  # (steps, nq + nv + na), or (0, 0): the trajectory the gains act around
+    gains: Tensor3 = Field(default_factory=lambda: np.zeros((0, 0, 0)))  # (steps, act_dim, 2 nv + na), or none
+    states: Matrix = Field(default_factory=lambda: np.zeros((0, 0)))  # (steps, nq + nv + na): what the gains act around
 
     @model_validator(mode="after")
     def _consistent(self) -> Follow:

@@ -79,12 +79,18 @@ def record_episode(task: Task, policy: Actor, seed: int) -> Recorded:
 
 def evaluate(task: Task, policy: Actor, seeds: np.ndarray) -> Evaluated:
     """One episode per seed, in order."""
-    return visit(task, policy, seeds, every=0).episodes
+    episodes, _, _ = _episodes(task, policy, seeds, every=0)
+    return episodes
 
 
 def visit(task: Task, policy: Actor, seeds: np.ndarray, every: int) -> Visited:
-    """One episode per seed, in order, keeping every `every`-th step's state and observation (0:
-    none)."""
+    """One episode per seed, in order, keeping every `every`-th step's state and observation."""
+    episodes, states, obs = _episodes(task, policy, seeds, every)
+    return Visited(episodes=episodes, states=states, obs=obs)
+
+
+def _episodes(task: Task, policy: Actor, seeds: np.ndarray, every: int) -> tuple[Evaluated, np.ndarray, np.ndarray]:
+    """The episodes, and every `every`-th state the policy acted from with its observation (0: none)."""
     max_steps, obs_dim = task.info.max_episode_steps, task.info.obs_dim
     model, data = task.env.model, task.env.data
     returns = np.zeros(len(seeds))
@@ -94,7 +100,7 @@ def visit(task: Task, policy: Actor, seeds: np.ndarray, every: int) -> Visited:
     used = 0
 
     def frame(i: int) -> None:
-        if every and i % every == 0:
+        if i % every == 0:
             states.append(np.empty(state_size(task)))
             mujoco.mj_getState(model, data, states[-1], STATE_SPEC)
             kept.append(used + i)
@@ -116,5 +122,4 @@ def visit(task: Task, policy: Actor, seeds: np.ndarray, every: int) -> Visited:
         obs_m2=((seen - mean) ** 2).sum(axis=0),
         tracking=np.array(rows).reshape(-1, WIDTH),  # (0, WIDTH) off tracking tasks, whose rows are empty
     )
-    state_rows = np.array(states).reshape(len(states), state_size(task))
-    return Visited(episodes=episodes, states=state_rows, obs=observations[kept])
+    return episodes, np.array(states).reshape(len(states), state_size(task)), observations[kept]
