@@ -1,17 +1,19 @@
-"""Model-predictive control of a tracking task: at every control step, plan `horizon` seconds ahead
-(by sampling, or by an iLQR iteration), apply the plan's first action, and plan again from where it
+"""Model-predictive control of any task: at every control step, plan `horizon` seconds ahead (by
+sampling, or by an iLQR iteration), apply the plan's first action, and plan again from where it
 leads.
 
 With a sampling planner each iteration is one control step k. The action a_k that step applies was
-chosen by the last iteration (zero at the clip's start); the plan holds the actions of the
-`horizon` seconds after it (rounded to control steps, at least one). A worker applies a_k from the
-state s_k (empty: the clip's start), the executed step; `samples` others
+chosen by the last iteration (zero at the start); the plan holds the actions of the `horizon`
+seconds after it (rounded to control steps, at least one). A worker applies a_k from the state s_k
+(empty: the task's start, a tracking task's clip start, another's reset from the trial's seed), the
+executed step; `samples` others
 simulate a_k and then the plan plus noise of standard deviation `sigma` (the first of them the plan
 itself, noise-free) from s_k too, so that they plan from s_{k+1} without waiting for it: physics
 is deterministic, and all of them pass through it. All are `simulate` jobs, the state travelling
-in them as in samcon's. A sample's cost is the sum over its steps of 1 - reward plus
-`root_cost` x root error, `body_cost` x body error and `end_effector_cost` x end-effector error
-(metres), and `fall_cost` for each step of the window a fall took from it. The noise is drawn per
+in them as in samcon's. On a tracking task a sample's cost is the sum over its steps of 1 - reward
+plus `root_cost` x root error, `body_cost` x body error and `end_effector_cost` x end-effector
+error (metres); on another task it is the negative reward; on both, `fall_cost` for each step of
+the window a termination took from it. The noise is drawn per
 step, or with `knots` at that many knots over the horizon, linear between them (MJPC's splines).
 The planner makes the next plan from the samples:
 
@@ -19,12 +21,14 @@ The planner makes the next plan from the samples:
 - `mppi` (Williams et al. 2017): the samples' actions weighted by exp(-(cost - lowest) / temperature).
 - `cem`: the mean of the `elites` lowest-cost samples' actions (the spread stays `sigma`).
 
-Its first action is a_{k+1}, and the plan shifts by a step (zero offsets, the reference's PD
-targets alone, at its end).
+Its first action is a_{k+1}, and the plan shifts by a step (a zero action, on a tracking task the
+reference's PD targets alone, at its end).
 
 The `ilqr` planner instead takes one iLQR iteration per control step (algorithms/common/lq.py), on
-iLQR's quadratic cost of the residuals from the reference state (`position_cost`, `velocity_cost`,
-`action_cost`), warm-started from the shifted plan. It holds the plan and the trajectory it leads
+iLQR's quadratic cost of the residuals from the task's target (`position_cost`, `velocity_cost`,
+`action_cost`; the target is a tracking task's reference state, another task's model at rest in
+its reference configuration: a reward has no derivatives to plan with), warm-started from the
+shifted plan. It holds the plan and the trajectory it leads
 to from s_k, so each control step is two of the trial's iterations: the linearization (one
 `linearize` request per step of the horizon after a_k), whose backward pass gives gains, then the
 line search (one `follow` request per step size, 0 among them: the plan itself), each from s_k
@@ -34,10 +38,11 @@ plan; when it is the plan itself the regularization rises, else it falls. The ex
 its first (deterministic physics: every candidate's first step is the same), then the plan shifts.
 
 The trial stops when `policy.steps` steps have run, or the character
-fell, or a clip that does not loop ended. Its output, the executed actions from the clip's start,
-is the trial's best policy (an `open_loop` policy, best_policy.npz's `offsets` with the `tracking`
-row of each step): `choreograph replay` plays it, and a `feedback` policy takes it as `a_hat`. Its
-tracking metrics are the executed step's.
+fell, or a clip that does not loop (a gymnasium task's time limit) ended. Its output, the executed
+actions from the start, is the trial's best policy (an `open_loop` policy, best_policy.npz's
+`offsets` with the `tracking` row of each step): `choreograph replay` plays it (another task's with
+`--seed` the trial's), and a `feedback` policy takes a tracking task's as `a_hat`. Its tracking
+metrics are the executed step's.
 """
 
 from __future__ import annotations
@@ -77,14 +82,18 @@ class MpcParams(BaseModel):
     )
     horizon: float = Field(0.5, gt=0, le=30, description="seconds planned ahead (at least one control step)")
     samples: int = Field(32, ge=2, le=10_000, description="samples simulated per control step")
-    sigma: float = Field(0.1, gt=0, description="standard deviation (rad) of the samples' offsets around the plan")
+    sigma: float = Field(
+        0.1, gt=0, description="standard deviation of the samples' actions around the plan (a tracking task's: rad)"
+    )
     knots: int = Field(
         0, ge=0, le=1000, description="noise at this many knots over the horizon, linear between (0: each step)"
     )
-    root_cost: float = Field(1.0, ge=0, description="cost per metre of root position error, per step")
-    body_cost: float = Field(0.0, ge=0, description="cost per metre of mean body position error, per step")
-    end_effector_cost: float = Field(0.0, ge=0, description="cost per metre of mean end-effector error, per step")
-    fall_cost: float = Field(3.0, ge=0, description="cost of each step of the window a fall took")
+    root_cost: float = Field(1.0, ge=0, description="tracking: cost per metre of root position error, per step")
+    body_cost: float = Field(0.0, ge=0, description="tracking: cost per metre of mean body position error, per step")
+    end_effector_cost: float = Field(
+        0.0, ge=0, description="tracking: cost per metre of mean end-effector error, per step"
+    )
+    fall_cost: float = Field(3.0, ge=0, description="cost of each step of the window a fall (a termination) took")
     temperature: float = Field(0.1, gt=0, description="mppi: the weights' lambda, in units of cost")
     elites: int = Field(8, ge=1, description="cem: the lowest-cost samples averaged")
     position_cost: float = Field(1.0, ge=0, description="ilqr: Q's diagonal on the position tangent")
@@ -128,6 +137,7 @@ class _Receding:
         self.params, self.shape = params, shape
         self.steps = shape.policy.steps
         self.horizon = max(1, round(params.horizon / shape.frame_dt))  # control steps after a_k
+        self.reset_seed = shape.seed % 2**31  # where the task starts (a tracking task: its clip's start)
         self.done = _Executed(np.zeros(0), np.zeros((0, shape.act_dim)), np.zeros((0, WIDTH)), 0.0)
         self.best_policy: Policy | None = None
 
@@ -140,7 +150,9 @@ class _Receding:
             return f"the character fell at step {len(self.done.actions)}"
         if len(self.done.actions) >= self.steps:
             return "the sequence is complete"
-        return "the clip ended" if self.done.clip_ended else None
+        if self.done.clip_ended:
+            return "the clip ended" if self.shape.tracked else "the episode's time limit came"
+        return None
 
     def policies(self) -> dict[str, Policy]:
         return {} if self.best_policy is None else {"best": self.best_policy}
@@ -158,10 +170,11 @@ class Mpc(_Receding):
     def ask(self) -> list[Simulate]:
         p, start = self.params, self.done.start
         seeds = self.rng.integers(0, 2**63, size=p.samples, dtype=np.int64)
-        executed = Simulate(start=start, offsets=self.plan[:1], sigma=0.0, noise_seed=0)
+        executed = Simulate(start=start, seed=self.reset_seed, offsets=self.plan[:1], sigma=0.0, noise_seed=0)
         samples = [
             Simulate(
                 start=start,
+                seed=self.reset_seed,
                 offsets=self.plan,
                 sigma=p.sigma if j else 0.0,
                 noise_seed=int(seed),
@@ -201,13 +214,15 @@ class Mpc(_Receding):
             fell=float(np.mean([r.ended for r in samples])),
             steps_done=len(self.done.actions),
             regularization=0.0,
-            tracking=tracking_means(executed.tracking, tracked=True),
+            tracking=tracking_means(executed.tracking, tracked=self.shape.tracked),
         )
         return Told(metrics, ("best",))  # the executed trajectory grew by a step
 
     def _cost(self, request: Simulate, r: Simulated) -> float:
         p = self.params
         lost = len(request.offsets) - len(r.actions) if r.ended else 0
+        if not self.shape.tracked:
+            return -r.reward + p.fall_cost * lost
         errors = r.tracking[:, list(ERRORS.values())].sum(axis=0)
         weighted = p.root_cost * errors[0] + p.body_cost * errors[1] + p.end_effector_cost * errors[2]
         return r.cost - lost + float(weighted) + p.fall_cost * lost  # r.cost counts a lost step as 1
@@ -272,7 +287,7 @@ class IlqrMpc(_Receding):
     def ask(self) -> Sequence[Request]:
         H, nu, start = self.horizon, self.shape.act_dim, self.done.start
         if self.plan is None:  # the zero plan, no gains
-            return [Follow(start=start, actions=np.zeros((H + 1, nu)))]
+            return [Follow(start=start, seed=self.reset_seed, actions=np.zeros((H + 1, nu)))]
         plan = self.plan
         if self.backward is None:
             return [Linearize(start=plan.states[i], action=plan.actions[i]) for i in range(1, H + 1)]
@@ -282,6 +297,7 @@ class IlqrMpc(_Receding):
         return [
             Follow(
                 start=start,
+                seed=self.reset_seed,
                 actions=np.vstack([plan.actions[:1], plan.actions[1:] + alpha * b.k, np.zeros((1, nu))]),
                 gains=gains,
                 states=plan.points,
@@ -349,7 +365,7 @@ class IlqrMpc(_Receding):
             fell=fell,
             steps_done=len(self.done.actions),
             regularization=self.mu.mu,
-            tracking=tracking_means(np.zeros((0, WIDTH)) if executed is None else executed, tracked=True),
+            tracking=tracking_means(np.zeros((0, WIDTH)) if executed is None else executed, self.shape.tracked),
         )
 
     def state_dict(self) -> dict[str, Any]:
@@ -378,7 +394,7 @@ def _build(params: MpcParams, shape: TrialShape) -> Mpc | IlqrMpc:
 
 
 ALGORITHM = AlgorithmSpec(
-    summary="MPC: receding-horizon planners (predictive sampling, MPPI, CEM, iLQR) tracking a clip",
+    summary="MPC: receding-horizon planners (predictive sampling, MPPI, CEM, iLQR) on any task",
     params=MpcParams,
     metrics=MpcMetrics,
     build=_build,

@@ -157,4 +157,5 @@ ALGORITHM = AlgorithmSpec(
     metrics=SamconMetrics,
     build=Samcon,
     policies=("open_loop",),
+    tracking_only=True,
 )

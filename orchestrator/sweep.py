@@ -276,7 +276,10 @@ def metric_names(algorithm: str, tracking: bool) -> list[str]:
 
 def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
     """The trial's policy as jobs carry it, after checking that its algorithm and task take it."""
-    kind, taken = config.policy.type, algorithms.get(config.algorithm).policies or tuple(TYPES)
+    spec = algorithms.get(config.algorithm)
+    if spec.tracking_only and not task_info(task).tracked:
+        raise UserError(f"task: {config.algorithm} needs a tracking task (task: {{imitate: ...}}), not {task}")
+    kind, taken = config.policy.type, spec.policies or tuple(TYPES)
     if kind not in taken:
         raise UserError(f"policy.type: {config.algorithm} takes {', '.join(taken)} policies, not {kind}")
     if TYPES[kind].needs_reference and not task_info(task).tracked:

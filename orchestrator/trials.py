@@ -46,6 +46,7 @@ def trial_shape(spec: TrialSpec) -> TrialShape:
         iterations=config.budget.iterations,
         frame_dt=info.frame_dt,
         state=info.state,
+        tracked=info.tracked,
     )
 
 

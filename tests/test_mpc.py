@@ -1,5 +1,6 @@
-"""mpc: receding-horizon sampling planners tracking a clip, each control step's samples jobs for
-the workers; the executed actions an open-loop policy that replays, and a feedback policy's a_hat."""
+"""mpc: receding-horizon planners tracking a clip or on a gymnasium task, each control step's samples
+or linearizations jobs for the workers; the executed actions an open-loop policy that replays, and
+a feedback policy's a_hat."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from workers.contract.policies.base import StateSize
 from workers.contract.policies.feedback import FeedbackPolicy
 from workers.contract.policies.open_loop import OpenLoopPolicy
 
+PENDULUM = "InvertedPendulum-v5"
 MPC = {
     "name": "mpc",
     "algorithm": "mpc",
@@ -32,9 +34,13 @@ MPC = {
 }
 
 
-@pytest.mark.parametrize("planner", ["predictive_sampling", "mppi", "cem", "ilqr"])
-def test_every_planner_gives_the_same_numbers_on_one_worker_and_on_two_killed_and_resumed(tmp_path, planner):
-    _same_after_kill_9_on_two_workers_as_on_one(tmp_path, {**MPC, "params": {**MPC["params"], "planner": planner}})
+@pytest.mark.parametrize(
+    "planner, task",
+    [(p, WALK) for p in ("predictive_sampling", "mppi", "cem", "ilqr")] + [("predictive_sampling", PENDULUM)],
+)
+def test_every_planner_gives_the_same_numbers_on_one_worker_and_on_two_killed_and_resumed(tmp_path, planner, task):
+    config = {**MPC, "task": task, "params": {**MPC["params"], "planner": planner}}
+    _same_after_kill_9_on_two_workers_as_on_one(tmp_path, config)
     rows = read_metrics(tmp_path / "one")["c0-s0"]
     if planner == "ilqr":  # the zero plan's rollout, then a linearization and a line search a step
         assert [row["steps_done"] for row in rows] == [0, *(k + j for k in range(12) for j in (0, 1))]
@@ -101,9 +107,56 @@ def test_mpc_walks_past_where_pd_control_alone_falls_and_its_actions_replay_to_t
         np.testing.assert_array_equal(np.array(spec.offsets), offsets)
 
 
+def test_mpc_on_a_gymnasium_task_balances_the_pendulum_and_replays_from_the_trials_seed(tmp_path):
+    """InvertedPendulum-v5 from seed 1's reset: the ilqr planner (1 s horizon) drives the state to
+    the upright at rest, the whole sequence without a fall; `choreograph replay --seed 1` plays the
+    executed actions to the logged return, and windows from the task's reset start where their seed
+    says (so every sample of a step starts from the same state)."""
+    config = {
+        **MPC,
+        "task": PENDULUM,
+        "seeds": [1],
+        "policy": {"type": "open_loop", "steps": 60},
+        "budget": {"iterations": 200},
+        "params": {"planner": "ilqr", "horizon": 1.0, "velocity_cost": 0.1},
+    }
+    run_dir = tmp_path / "run"
+    result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(run_dir))
+    assert result.returncode == 0 and "the sequence is complete" in result.stdout, result.stdout + result.stderr
+    rows = read_metrics(run_dir)["c0-s1"]
+    assert rows[-1]["best_return"] == 60.0 and "root_error" not in rows[-1]  # no tracking keys on this task
+    shown = run_cli("replay", str(run_dir), "--trial", "c0-s1", "--seed", "1", "--save", str(tmp_path / "r.rrd"))
+    assert shown.returncode == 0 and "60 steps, return 60.0" in shown.stdout, shown.stdout + shown.stderr
+    window = {"start": np.zeros(0), "offsets": np.zeros((1, 1)), "sigma": 0.0, "noise_seed": 0}
+    ends = [run_job(PENDULUM, OpenLoopPolicy(steps=1), Simulate(**window, seed=s))[0].end for s in (1, 1, 2)]
+    np.testing.assert_array_equal(ends[0], ends[1])
+    assert not np.array_equal(ends[0], ends[2])
+
+
+def test_a_sampling_planner_on_a_gymnasium_task_costs_a_sample_its_negative_reward_and_each_step_it_lost():
+    shape = TrialShape(4, 1, OpenLoopPolicy(steps=4), 4, 0, None, None, None, frame_dt=0.04, state=StateSize(2, 2, 0))
+    mpc = Mpc(MpcParams(horizon=0.08, samples=2, fall_cost=5.0), shape)
+    [_, first, _] = mpc.ask()
+
+    def window(steps: int, reward: float, ended: bool) -> Simulated:
+        return Simulated(
+            actions=np.zeros((steps, 1)),
+            cost=0.0,
+            reward=reward,
+            tracking=np.zeros((0, WIDTH)),
+            ended=ended,
+            end=np.ones(5),
+        )
+
+    assert mpc._cost(first, window(3, 3.0, False)) == -3.0
+    assert mpc._cost(first, window(1, 1.0, True)) == -1.0 + 2 * 5.0
+
+
 def _planned(planner: str, costs: list[float], **params) -> np.ndarray:
     """The plan `planner` makes of samples whose actions are all equal to their cost."""
-    shape = TrialShape(225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=0.5, state=StateSize(1, 1, 0))
+    shape = TrialShape(
+        225, 2, OpenLoopPolicy(steps=4), 8, 0, None, None, None, frame_dt=0.5, state=StateSize(1, 1, 0), tracked=True
+    )
     mpc = Mpc(MpcParams(planner=planner, horizon=1.0, samples=len(costs), root_cost=0.0, **params), shape)
     mpc.ask()
 
@@ -174,7 +227,7 @@ def test_bad_mpc_params_exit_2_naming_the_key(tmp_path):
         assert "Traceback" not in result.stdout + result.stderr and not (tmp_path / name).exists()
     for config, expected in (
         ({**MPC, "policy": {"type": "linear"}}, "mpc takes open_loop policies, not linear"),
-        ({**MPC, "task": "Hopper-v5"}, "needs a tracking task"),
+        ({**MPC, "algorithm": "samcon", "params": {}, "task": "Hopper-v5"}, "task: samcon needs a tracking task"),
     ):
         result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "x"))
         assert result.returncode == 2 and expected in " ".join(result.stdout.split()), result.stdout

@@ -49,7 +49,7 @@ POLICY = PolicyType(
 
 def test_the_registry_holds_every_type_and_their_layouts():
     assert set(TYPES) == {"linear", "mlp", "open_loop", "feedback", "state_feedback", "time_varying"}
-    assert [name for name, _ in TYPES.items() if TYPES[name].needs_reference] == ["feedback", "open_loop"]
+    assert [name for name, _ in TYPES.items() if TYPES[name].needs_reference] == ["feedback"]
     spec = MlpPolicy(hidden=[5])
     assert layout(spec, 3, 2) == [("weights0", (5, 3)), ("bias0", (5,)), ("weights1", (2, 5)), ("bias1", (2,))]
     theta = np.arange(num_params(spec, 3, 2), dtype=np.float64)

@@ -334,7 +334,11 @@ def test_tracking_jobs_round_trip_and_malformed_ones_get_a_job_error_naming_the_
             record,
             "needs a_hat of (steps, 28)",
         ),
-        "samcon on a gymnasium task": (OpenLoopPolicy(steps=3), simulate, "samcon and mpc need a tracking task"),
+        "a clip's window on a gymnasium task": (
+            OpenLoopPolicy(steps=3),
+            simulate,
+            "Hopper-v5 needs offsets of 3 columns",
+        ),
     }
     for name, (policy, request, expected) in cases.items():
         on = "Hopper-v5" if "gymnasium" in name else task

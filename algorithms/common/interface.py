@@ -137,6 +137,7 @@ class TrialShape:
     iterations: int | None  # budget
     frame_dt: float  # seconds a control step lasts
     state: StateSize  # of the task's physics state
+    tracked: bool = False  # a tracking task: its results carry tracking rows
 
 
 P = TypeVar("P", bound=BaseModel)
@@ -159,6 +160,7 @@ class AlgorithmSpec(Generic[P]):
     # A resumed run may extend a budget only where this stays the same.
     horizon: Callable[[P, TrialShape], Horizon | None] = no_horizon
     policies: tuple[str, ...] | None = None  # the policy types it takes (None: every registered one)
+    tracking_only: bool = False  # it takes tracking tasks only
     # Params population-based training may change mid-trial: `load_state_dict` takes these from the
     # params the algorithm was built with, never from the state it loads.
     perturbable: tuple[str, ...] = ()

@@ -16,12 +16,12 @@ from workers.contract.wire import Matrix, Request, Result, Tensor3, Vector, all_
 
 class Simulated(Result):
     """What one sampled window did: the actions applied, the tracking cost, the tracking row of each
-    step, and the physics state it ended in."""
+    step (on a tracking task), and the physics state it ended in."""
 
     actions: Matrix  # (steps, act_dim) the sampled offsets, clipped to the action bounds
-    cost: float = Field(ge=0)  # sum over steps of 1 - reward, and 1 per step the window lost to a fall
+    cost: float  # sum over steps of 1 - reward, and 1 per step the window lost to a fall
     reward: float  # sum over the steps run
-    tracking: Matrix  # (steps, WIDTH) after each step
+    tracking: Matrix  # (steps, WIDTH) after each step; (0, WIDTH) on another task
     ended: bool  # the character fell (early termination) or the physics failed
     end: Vector  # MuJoCo's integration state after the window
 
@@ -29,23 +29,25 @@ class Simulated(Result):
     def _consistent(self) -> Simulated:
         if self.actions.shape[0] < 1:
             raise ValueError("a window has at least one step of actions")
-        check_tracking(self.tracking, (self.actions.shape[0],), "tracking")
-        if not all_finite(self.actions, self.end, np.array(self.reward)):
+        check_tracking(self.tracking, (self.actions.shape[0], 0), "tracking")
+        if not all_finite(self.actions, self.end, np.array([self.reward, self.cost])):
             raise ValueError("a simulated window's numbers must be finite")
         return self
 
 
 class Simulate(Request):
-    """samcon's and mpc's sample: from physics state `start` (empty: the clip's start state), apply
-    offsets + sigma * noise for one window of control steps, the noise drawn from `noise_seed`
-    (none on the first `fixed` steps: mpc's action under way), on a tracking task. The noise is
-    drawn for each step, or with `knots` at that many knots spread over the steps after the fixed
-    ones and interpolated linearly between them (MJPC's splines)."""
+    """samcon's and mpc's sample: from physics state `start` (empty: the task's reset from `seed`,
+    a tracking task's clip start), apply offsets + sigma * noise for one window of control steps,
+    the noise drawn from `noise_seed` (none on the first `fixed` steps: mpc's action under way). The
+    noise is drawn for each step, or with `knots` at that many knots spread over the steps after the
+    fixed ones and interpolated linearly between them (MJPC's splines). The window ends early where
+    the episode would: a fall, a clip that does not loop ending, a gymnasium task's time limit."""
 
     KIND: ClassVar[str] = "simulate"
     RESULT: ClassVar[type[Result]] = Simulated
-    SHARED: ClassVar[tuple[str, ...]] = ("sigma",)
+    SHARED: ClassVar[tuple[str, ...]] = ("sigma", "seed")
     start: Vector
+    seed: int = Field(0, ge=0, lt=2**31)
     offsets: Matrix  # (window, act_dim) what the samples spread around
     sigma: float = Field(ge=0)
     noise_seed: int = Seed

@@ -28,7 +28,7 @@ from workers.contract.motion import ImitateSpec
 from workers.contract.policies import PolicySpec
 
 MAGIC = b"CHOR"
-VERSION = 5
+VERSION = 6
 MAX_MESSAGE_BYTES = 64 * 2**20
 MAX_HEADER_BYTES = 2**20
 MAX_ROWS = 1024

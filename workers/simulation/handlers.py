@@ -132,13 +132,10 @@ def _record(task: Task, spec: PolicySpec, requests: Sequence[Record]) -> list[Re
 
 @handles(Simulate)
 def _simulate(task: Task, spec: PolicySpec, requests: Sequence[Simulate]) -> list[Simulated]:
-    env, info = task.reference, task.info
-    if env is None:
-        raise ValueError(f"samcon and mpc need a tracking task, not {task.task_id}")
-    if any(r.offsets.shape[1] != info.act_dim for r in requests):
-        raise ValueError(f"{task.task_id} needs offsets of {info.act_dim} columns")
+    if any(r.offsets.shape[1] != task.info.act_dim for r in requests):
+        raise ValueError(f"{task.task_id} needs offsets of {task.info.act_dim} columns")
     check_states(task, [r.start for r in requests if len(r.start)])
-    return [simulate_window(env, task, r) for r in requests]
+    return [simulate_window(task, r) for r in requests]
 
 
 @handles(Perturb)
