@@ -29,7 +29,7 @@ COMMANDS = {
     "certs": ("orchestrator.hosts", "certs_init"),
     "dashboard": ("orchestrator.viewing", "dashboard"),
     "replay": ("orchestrator.viewing", "replay"),
-    "clip": ("orchestrator.viewing", "clip_show"),
+    "clip": ("orchestrator.clips.command", "clip"),
 }
 
 
@@ -148,11 +148,34 @@ def _view_commands(commands: argparse._SubParsersAction) -> None:
     _showing_flags(replay)
 
     clip = commands.add_parser("clip", help="motion clips").add_subparsers(dest="clip_command", required=True)
-    show = clip.add_parser("show", help="play a clip kinematically on a character, to check it and a joint map")
-    show.add_argument("clip", help="a clip name (walk, run, ...) or a DeepMimic clip file")
-    show.add_argument("--character", metavar="XML", help="an MJCF model (default: choreograph's humanoid)")
-    show.add_argument("--joints", metavar="MAP", help="with --character: chest=abdomen,neck=head,...")
+    show = clip.add_parser(
+        "show", help="play a clip kinematically on a character (a BVH file: beside its skeleton), to check a map"
+    )
+    show.add_argument("clip", help="a clip name (walk, run, ...), a DeepMimic clip file or a BVH file")
+    _character_flags(show)
+    _retarget_flags(show)
     _showing_flags(show)
+    imported = clip.add_parser("import", help="retarget a BVH file onto a character by inverse kinematics")
+    imported.add_argument("clip", metavar="FILE.bvh", help="the BVH file")
+    imported.add_argument("-o", "--output", required=True, metavar="CLIP", help="the clip file to write")
+    imported.add_argument("--loop", action="store_true", help="mark the clip as looping (DeepMimic's wrap)")
+    _character_flags(imported)
+    _retarget_flags(imported)
+
+
+def _character_flags(command: argparse.ArgumentParser) -> None:
+    command.add_argument("--character", metavar="XML", help="an MJCF model (default: choreograph's humanoid)")
+    command.add_argument("--joints", metavar="MAP", help="with --character: chest=abdomen,neck=head,...")
+
+
+def _retarget_flags(command: argparse.ArgumentParser) -> None:
+    """How a BVH file is retargeted (orchestrator/clips/retarget.py)."""
+    command.add_argument("--map", metavar="MAP.yaml", help="bodies: {BODY: BVH_JOINT} (default: a built-in map)")
+    command.add_argument(
+        "--scale", default="auto", metavar="auto|FACTOR", help="the root path's scale (auto: from leg length)"
+    )
+    command.add_argument("--frames", metavar="A:B", help="the BVH's frames A to B - 1 (from 0)")
+    command.add_argument("--fps", type=float, metavar="F", help="resample to F frames a second (default: the file's)")
 
 
 def _serving_flags(command: argparse.ArgumentParser) -> None:

@@ -1,16 +1,13 @@
 """The commands that show motion and recordings: `dashboard` (a run's saved recordings in Rerun's
-viewer), `replay` (a saved policy rolled out here) and `clip show` (a clip played on its
-character), each to a file, the native viewer or a served web viewer."""
+viewer) and `replay` (a saved policy rolled out here), and the recording that they and `clip show`
+(orchestrator/clips/command.py) send to a file, the native viewer or a served web viewer."""
 
 from __future__ import annotations
 
 import argparse
 import os
 import time
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
-
-from pydantic import ValidationError
+from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserError
 from orchestrator.terminal import console
@@ -36,7 +33,7 @@ def replay(args: argparse.Namespace) -> int:
     from orchestrator import replay
 
     config, job = replay.motion_job(args.run_dir, args.trial, args.iteration, args.seed)
-    rec = _motion_recording(args, f"replay-{args.trial}-{args.iteration}-{args.seed}")
+    rec = motion_recording(args, f"replay-{args.trial}-{args.iteration}-{args.seed}")
     motion = replay.record(args.trial, config, job, rec)
     rec.flush(timeout_sec=10.0)
     console.print(
@@ -44,36 +41,11 @@ def replay(args: argparse.Namespace) -> int:
         f" policy, seed {args.seed}): {len(motion.xpos) - 1} steps, return {motion.episode_return:.1f}",
         highlight=False,
     )
-    _serve_until_stopped(args, rec, "the replay")
+    serve_until_stopped(args, rec, "the replay")
     return 0
 
 
-def clip_show(args: argparse.Namespace) -> int:
-    from orchestrator import motion, replay
-
-    task: dict[str, Any] = {"imitate": args.clip}
-    if args.character is not None:
-        pairs = [item.partition("=") for item in (args.joints or "").split(",") if item]
-        if not pairs or any(not sep or not a or not b for a, sep, b in pairs):
-            raise UserError("--character needs --joints CLIP_JOINT=MODEL_JOINT,... (e.g. chest=abdomen,neck=head)")
-        task["character"] = {"xml": args.character, "joints": {a: b for a, _, b in pairs}}
-    elif args.joints is not None:
-        raise UserError("--joints maps the joints of a --character")
-    try:
-        config = motion.ImitateConfig.model_validate(motion.anchor_paths(task, Path.cwd()))
-    except ValidationError as exc:
-        raise UserError(f"clip show: {exc.errors()[0]['msg']}") from None
-    spec = motion.resolve(config)
-    assert not isinstance(spec, str)
-    rec = _motion_recording(args, f"clip-{args.clip}")
-    frames = replay.record_clip(spec, rec)
-    rec.flush(timeout_sec=10.0)
-    console.print(f"clip {args.clip} on {spec.character}: {frames} frames", highlight=False)
-    _serve_until_stopped(args, rec, "the clip")
-    return 0
-
-
-def _motion_recording(args: argparse.Namespace, recording_id: str) -> rr.RecordingStream:
+def motion_recording(args: argparse.Namespace, recording_id: str) -> rr.RecordingStream:
     """A motion recording going where `_showing_flags` say: a file, the web viewer or a native one."""
     import rerun as rr
 
@@ -88,7 +60,7 @@ def _motion_recording(args: argparse.Namespace, recording_id: str) -> rr.Recordi
     return rec
 
 
-def _serve_until_stopped(args: argparse.Namespace, rec: rr.RecordingStream, what: str) -> None:
+def serve_until_stopped(args: argparse.Namespace, rec: rr.RecordingStream, what: str) -> None:
     if args.serve_web is not None:
         console.print(f"serving {what}; Ctrl-C to stop", highlight=False)
         try:

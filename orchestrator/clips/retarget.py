@@ -1,0 +1,327 @@
+"""Retargeting a BVH skeleton's motion onto a MuJoCo character by inverse kinematics (GMR's recipe).
+
+1. The skeleton's forward kinematics, turned Z-up (its up axis: from its feet to its root at rest)
+   and about the vertical so that its rest pose faces as the character's does (its right-to-left
+   hip axis onto the character's).
+2. Targets: the root's and the feet's paths (the lowest two mapped bodies at rest) scaled by
+   `scale` (auto: the character's leg length over the skeleton's, so metres and centimetres import
+   alike), so that the feet stand where the skeleton's do; every other mapped body at its
+   character's own distance from its mapped parent, in the direction the skeleton gives
+   (skeletons' proportions differ: GAMES-105's shoulders sit 8 cm lower on its spine than the
+   humanoid's). A body with an orientation weight follows its joint's turn from the skeleton's
+   rest pose.
+3. Each frame's differential IK (mink: a frame task per mapped body, a small posture task for the
+   turns no target fixes, a velocity limit of 3 pi rad/s), warm-started from the frame before.
+4. The character lowered or raised so that in each contact phase (the lowest foot still) the
+   lowest foot touches the ground, the offset linear between phases.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import mink
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from orchestrator.clips.bvh import Bvh, forward_kinematics
+from orchestrator.clips.maps import BodyMap
+from orchestrator.errors import UserError
+
+IK_ITERATIONS = 10  # at most, per frame (GMR's)
+IK_TOLERANCE = 1e-3  # stop when an iteration improves the squared error by less (m^2)
+MAX_JOINT_SPEED = 3 * np.pi  # rad/s
+GROUND_BAND = 0.03  # m: a frame whose lowest foot is this close to the clip's lowest is in contact
+CONTACT = 0.01  # m: a foot whose lowest point is this close to the ground touches it (for sliding)
+
+
+@dataclass(frozen=True)
+class Quality:
+    """How closely the character follows the skeleton, and how its feet meet the ground."""
+
+    bodies: tuple[str, ...]
+    mean_error: np.ndarray  # (bodies,) m, per mapped body, between its origin and its target
+    max_error: np.ndarray  # (bodies,) m
+    penetration: float  # m, the deepest any foot goes below the floor
+    sliding: float  # m per frame, the most a foot in contact moves over the ground in one frame
+    source_sliding: float  # the same of the skeleton's own feet (scaled), what the clip brings
+    frames: int
+    seconds: float  # the IK's wall time
+
+
+@dataclass(frozen=True)
+class Retargeted:
+    qpos: np.ndarray  # (frames, nq)
+    fps: float
+    skeleton: np.ndarray  # (frames, joints, 3) the skeleton, turned, scaled and lifted as the character
+    quality: Quality
+
+
+def _resampled(positions: np.ndarray, rotations: np.ndarray, fps: float, to: float) -> tuple[np.ndarray, np.ndarray]:
+    frames = len(positions)
+    times = np.arange(frames) / fps
+    new = np.arange(0.0, times[-1] + 1e-9, 1.0 / to)
+    i = np.minimum(np.searchsorted(times, new, side="right") - 1, frames - 2)
+    a = ((new - times[i]) * fps)[:, None, None]
+    moved = (1 - a) * positions[i] + a * positions[i + 1]
+    turned = np.stack(
+        [Slerp(times, Rotation.from_matrix(rotations[:, k]))(new).as_matrix() for k in range(rotations.shape[1])],
+        axis=1,
+    )
+    return moved, turned
+
+
+def _up_turn(up: np.ndarray) -> np.ndarray:
+    """The rotation taking the axis nearest `up` to +z (Y-up's: (x, y, z) -> (x, -z, y))."""
+    axis = np.zeros(3)
+    k = int(np.argmax(np.abs(up)))
+    axis[k] = np.sign(up[k])
+    if axis[2] < 0:
+        return np.diag([1.0, -1.0, -1.0])
+    turn, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [axis])
+    return turn.as_matrix()
+
+
+def _body_ids(model: mujoco.MjModel, bodies: list[str]) -> list[int]:
+    ids = []
+    for body in bodies:
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if bid < 0:
+            names = [model.body(i).name for i in range(1, model.nbody)]
+            raise UserError(f"map: bodies: the character has no body {body!r}; its bodies: {', '.join(names)}")
+        ids.append(bid)
+    return ids
+
+
+def _mapped_parents(model: mujoco.MjModel, ids: list[int]) -> list[int]:
+    """For each mapped body, the index (in `ids`) of its nearest mapped ancestor (-1: none)."""
+    out = []
+    for bid in ids:
+        parent = int(model.body_parentid[bid])
+        while parent > 0 and parent not in ids:
+            parent = int(model.body_parentid[parent])
+        out.append(ids.index(parent) if parent in ids else -1)
+    return out
+
+
+def _descends(parents: list[int], joint: int, ancestor: int) -> bool:
+    while joint >= 0:
+        joint = parents[joint]
+        if joint == ancestor:
+            return True
+    return False
+
+
+def _mapped(bvh: Bvh, model: mujoco.MjModel, body_map: BodyMap) -> tuple[list[str], list[int], list[int], list[int]]:
+    """The mapped bodies, parents before children (the root first), their ids, the index of each
+    one's nearest mapped ancestor, and their joints' indices in the skeleton; raises UserError."""
+    bodies = list(body_map.bodies)
+    joints = [body_map.bodies[b] for b in bodies]
+    index = {name: k for k, name in enumerate(bvh.names)}
+    missing = [j for j in joints if j not in index]
+    if missing:
+        raise UserError(f"map: the BVH has no joint {missing[0]!r}; its joints: {', '.join(bvh.names)}")
+    ids = _body_ids(model, bodies)
+    root = int(model.jnt_bodyid[0])
+    if root not in ids:
+        raise UserError(f"map: bodies: the character's root body {model.body(root).name!r} must be mapped")
+    order = sorted(range(len(ids)), key=lambda k: ids[k])  # parents before children, the root first
+    bodies, joints, ids = [bodies[k] for k in order], [joints[k] for k in order], [ids[k] for k in order]
+    parents = _mapped_parents(model, ids)
+    bvh_parents = [j.parent for j in bvh.joints]
+    at = [index[j] for j in joints]
+    for k, parent in enumerate(parents):
+        if k and not _descends(bvh_parents, at[k], at[parent]):
+            raise UserError(
+                f"map: {bodies[k]} follows {joints[k]!r}, which is not below {joints[parent]!r} (what "
+                f"{bodies[parent]} follows) in the skeleton"
+            )
+    return bodies, ids, parents, at
+
+
+def retarget(
+    bvh: Bvh,
+    model: mujoco.MjModel,
+    body_map: BodyMap,
+    feet: np.ndarray,
+    scale: float | None,
+    frames: slice,
+    fps: float | None,
+) -> Retargeted:
+    """`bvh`'s frames `frames` on `model` (its first joint a free joint; `feet` the ids of the
+    bodies that touch the ground) at `fps` (None: the file's); raises UserError."""
+    bodies, ids, parents, at = _mapped(bvh, model, body_map)
+
+    rest = Bvh(bvh.source, bvh.joints, bvh.frame_time, np.zeros((1, bvh.motion.shape[1])))
+    rest_pos, rest_rot = (a[0] for a in forward_kinematics(rest))
+    positions, rotations = forward_kinematics(bvh)
+    positions, rotations = positions[frames], rotations[frames]
+    if len(positions) < 2:
+        raise UserError(f"--frames: {len(positions)} of the {len(bvh.motion)} frames selected; at least 2 are needed")
+    if fps is not None:
+        positions, rotations = _resampled(positions, rotations, bvh.fps, fps)
+
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    char_pos, char_rot = data.xpos[ids].copy(), data.xmat[ids].reshape(-1, 3, 3).copy()
+    a, b = np.argsort(char_pos[:, 2])[:2]  # the lowest two mapped bodies at rest: the feet's
+    leg = rest_pos[at[0]] - (rest_pos[at[a]] + rest_pos[at[b]]) / 2  # the skeleton's, root above feet
+    up = _up_turn(leg)
+    char_leg = char_pos[0, 2] - (char_pos[a, 2] + char_pos[b, 2]) / 2
+    factor = scale if scale is not None else char_leg / np.linalg.norm(leg)
+    theirs, ours = up @ (rest_pos[at[b]] - rest_pos[at[a]]), char_pos[b] - char_pos[a]
+    yaw = np.arctan2(ours[1], ours[0]) - np.arctan2(theirs[1], theirs[0])
+    world = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ up
+    positions = np.einsum("ij,fkj->fki", world, positions)
+    rotations = world @ rotations
+    rest_rot = world @ rest_rot
+
+    targets = np.empty((len(positions), len(ids), 3))
+    targets[:, 0] = factor * positions[:, at[0]]
+    for k in range(1, len(ids)):
+        p = parents[k]
+        bone = positions[:, at[k]] - positions[:, at[p]]
+        length = np.linalg.norm(char_pos[k] - char_pos[p])
+        norms = np.maximum(np.linalg.norm(bone, axis=1, keepdims=True), 1e-12)
+        targets[:, k] = targets[:, p] + length * bone / norms
+    for k in (a, b):  # planted where the skeleton plants them
+        targets[:, k] = factor * positions[:, at[k]]
+    orientations = rotations[:, at] @ np.swapaxes(rest_rot[at], 1, 2) @ char_rot
+
+    start = time.perf_counter()
+    qpos = _solve(model, bodies, body_map, targets, orientations, fps or bvh.fps)
+    seconds = time.perf_counter() - start
+    achieved = np.empty_like(targets)
+    for f, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        achieved[f] = data.xpos[ids]
+    errors = np.linalg.norm(achieved - targets, axis=2)
+    lift, penetration, sliding = _grounded(model, qpos, feet)
+    qpos[:, 2] += lift
+    source = _source_sliding(bvh, factor * positions, [at[a], at[b]])
+    quality = Quality(
+        tuple(bodies), errors.mean(axis=0), errors.max(axis=0), penetration, sliding, source, len(qpos), seconds
+    )
+    skeleton = factor * positions
+    skeleton[..., 2] += lift[:, None]
+    return Retargeted(qpos, fps or bvh.fps, skeleton, quality)
+
+
+def _solve(
+    model: mujoco.MjModel,
+    bodies: list[str],
+    body_map: BodyMap,
+    targets: np.ndarray,
+    orientations: np.ndarray,
+    fps: float,
+) -> np.ndarray:
+    configuration = mink.Configuration(model)
+    body_tasks = [
+        mink.FrameTask(body, "body", position_cost=w.position, orientation_cost=w.orientation)
+        for body, w in ((body, body_map.weight(body)) for body in bodies)
+    ]
+    posture = mink.PostureTask(model, cost=1e-3)  # the turns no target fixes stay near rest
+    posture.set_target(model.qpos0)
+    tasks = [*body_tasks, posture]
+    ball = mujoco.mjtJoint.mjJNT_BALL
+    speeds = {
+        model.joint(j).name: np.full(3 if model.jnt_type[j] == ball else 1, MAX_JOINT_SPEED)
+        for j in range(model.njnt)
+        if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE
+    }
+    limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, speeds)]
+    dt = 1.0 / fps
+    q = model.qpos0.copy()
+    q[0:3] = targets[0, 0]
+    configuration.update(q)
+    out = np.empty((len(targets), model.nq))
+    for f in range(len(targets)):
+        for k, task in enumerate(body_tasks):
+            rotation = mink.SO3.from_matrix(orientations[f, k])
+            task.set_target(mink.SE3.from_rotation_and_translation(rotation, targets[f, k]))
+        first = f == 0  # from the rest pose: no speed limit, and as long as it takes
+        last = np.inf
+        for _ in range(200 if first else IK_ITERATIONS):
+            bounds = limits[:1] if first else limits
+            velocity = mink.solve_ik(configuration, tasks, dt, "daqp", damping=1e-3, limits=bounds)
+            configuration.integrate_inplace(velocity, dt)
+            error = sum(float(np.sum(t.compute_error(configuration)[:3] ** 2)) for t in body_tasks)
+            if last - error < IK_TOLERANCE**2:
+                break
+            last = error
+        out[f] = configuration.q
+    return out
+
+
+def _foot_points(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> np.ndarray:
+    """Each frame's candidate contact points of each foot (frames, feet, points, 3): its geoms'
+    lowest points (a box's corners, a capsule's ends, a sphere's bottom)."""
+    data = mujoco.MjData(model)
+    geoms = [np.flatnonzero(model.geom_bodyid == foot) for foot in feet]
+    if any(len(g) == 0 for g in geoms):
+        raise UserError("the character's feet have no geoms to meet the ground with")
+    rows = []
+    for q in qpos:
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        rows.append([np.concatenate([_points(model, data, int(g)) for g in ids]) for ids in geoms])
+    width = max(len(p) for p in rows[0])
+    return np.array([[np.vstack([p, np.repeat(p[-1:], width - len(p), axis=0)]) for p in row] for row in rows])
+
+
+def _points(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np.ndarray:
+    centre, size, axes = data.geom_xpos[geom], model.geom_size[geom], data.geom_xmat[geom].reshape(3, 3)
+    kind = model.geom_type[geom]
+    down = np.array([0.0, 0.0, 1.0])
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        return centre + (signs * size) @ axes.T
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return (centre - size[0] * down)[None]
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        ends = centre + np.outer([-size[1], size[1]], axes[:, 2])
+        return ends - size[0] * down
+    return (centre - model.geom_rbound[geom] * down)[None]
+
+
+def _grounded(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Each frame's lift (m) that puts the lowest foot on the ground in contact frames (those whose
+    lowest foot is within GROUND_BAND of the clip's lowest), linear across the flights between; then
+    the deepest penetration (m) and the most a foot's lowest point slides over the ground in one
+    frame while it and the frame before are within CONTACT of it (m)."""
+    points = _foot_points(model, qpos, feet)  # (frames, feet, points, 3)
+    frames, at = np.arange(len(qpos)), np.arange(len(feet))
+    lowest = points[..., 2].argmin(axis=2)  # (frames, feet): each foot's lowest point
+    low = np.take_along_axis(points[..., 2], lowest[..., None], axis=2)[..., 0]
+    floor = low.min(axis=1)
+    contact = floor - floor.min() < GROUND_BAND
+    lift = np.interp(frames, frames[contact], -floor[contact])
+    grounded = low + lift[:, None]
+    # how far each foot's lowest point of frame f moved since frame f - 1 (the same point of it)
+    moved = points[frames[1:, None], at, lowest[1:]] - points[frames[:-1, None], at, lowest[1:]]
+    slide = np.linalg.norm(moved[..., :2], axis=2)
+    touching = grounded < CONTACT
+    slides = slide[touching[1:] & touching[:-1]]
+    return lift, float(max(0.0, -grounded.min())), float(slides.max()) if slides.size else 0.0
+
+
+def _source_sliding(bvh: Bvh, positions: np.ndarray, feet: list[int]) -> float:
+    """The most the skeleton's lowest joint of a foot (the foot's joint or one below it) moves over
+    the ground in a frame while within CONTACT of the clip's lowest, as _grounded measures the
+    character's."""
+    parents = [j.parent for j in bvh.joints]
+    slides = []
+    for foot in feet:
+        below = [k for k in range(len(parents)) if k == foot or _descends(parents, k, foot)]
+        z = positions[:, below, 2]
+        lowest = z.argmin(axis=1)
+        low = z[np.arange(len(z)), lowest]
+        touching = low - positions[..., 2].min() < CONTACT
+        frames = np.flatnonzero(touching[1:] & touching[:-1]) + 1
+        joint = np.array(below)[lowest[frames]]
+        moved = positions[frames, joint, :2] - positions[frames - 1, joint, :2]
+        slides.extend(np.linalg.norm(moved, axis=1))
+    return float(max(slides, default=0.0))
