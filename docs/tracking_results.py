@@ -103,12 +103,17 @@ def _pictures(runs: list[dict], out: Path) -> list[str]:
     ]
 
 
-def _trial(run: dict) -> tuple[Path, TrialConfig, ImitateSpec]:
-    folder = run["dir"] / "trials" / "c0-s0"
+def _trial(run: dict, folder: Path | None = None) -> tuple[Path, TrialConfig, ImitateSpec]:
+    folder = folder or run["dir"] / "trials" / "c0-s0"
     config = trial_config(folder)
     task = motion.resolve(config.task)
     assert isinstance(task, ImitateSpec)
     return folder, config, task
+
+
+def _clip(task: ImitateSpec) -> str:
+    """A named clip's name, a clip file's name without its folder."""
+    return Path(task.clip).stem
 
 
 def _run(job: wire.Job) -> list:
@@ -135,20 +140,21 @@ def _samcon(runs: list[dict]) -> list[str]:
         "| zero offsets: root, body, body rotation, joint angle, end effector, cost | wall time |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for run in runs:
-        folder, config, task = _trial(run)
+    trials = [(run, folder) for run in runs for folder in sorted((run["dir"] / "trials").iterdir())]
+    for run, trial in trials:
+        folder, config, task = _trial(run, trial)
         with np.load(folder / "best_policy.npz") as saved:
             offsets, tracking = saved["offsets"], saved["tracking"]
         steps, dt = len(offsets), task_info(task).frame_dt
         zero = Simulate(start=np.zeros(0), offsets=np.zeros_like(offsets), sigma=0.0, noise_seed=0)
         [base] = _run(wire.Job(job_id="docs/zero", task=task, policy=config.policy, requests=(zero,)))
         assert isinstance(base, Simulated)
-        rows = run["trials"][0]
+        rows = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines()]
         params = run["sweep"]["params"]
         mean, zero_mean = tracking[:, SHOWN].mean(axis=0), base.tracking[:, SHOWN].mean(axis=0)
         fell = f" (fell at step {len(base.tracking)})" if base.ended else ""
         lines.append(
-            f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {steps} ({steps * dt:.2f}) "
+            f"| {_clip(task)} | `experiments/{run['sweep']['name']}.yaml` | {steps} ({steps * dt:.2f}) "
             f"| {params['samples']} x {len(rows)} | {' | '.join(f'{e:.3f}' for e in mean)} "
             f"| {rows[-1]['best_cost']:.2f} | {', '.join(f'{e:.3f}' for e in zero_mean)}, "
             f"{base.cost:.2f}{fell} | {rows[-1]['elapsed_s']:.0f} s |"
@@ -193,7 +199,7 @@ def _mpc(runs: list[dict]) -> list[str]:
             samples = f"{params.line_search} steps" if ilqr else str(params.samples)
             compute = f"{2 * wall / seconds:.1f}" if len(folders) == 1 else f"({len(folders)} trials at once)"
             lines.append(
-                f"| {task.clip} | `experiments/{run['sweep']['name']}.yaml` | {params.planner} "
+                f"| {_clip(task)} | `experiments/{run['sweep']['name']}.yaml` | {params.planner} "
                 f"| {samples} x {params.horizon:g} s | {noise} | {len(tracking)} ({seconds:.1f}) "
                 f"| {'fell' if fell else 'no fall'} | {' | '.join(f'{e:.3f}' for e in mean)} "
                 f"| {1.0 - tracking[:, -1].mean():.0%} | {cost:.3f} | {wall:.0f} s | {compute} |"

@@ -245,3 +245,15 @@ def test_a_map_that_does_not_fit_exits_2_naming_what_is_missing(tmp_path):
     printed = " ".join(result.stdout.split())
     assert result.returncode == 2 and "no built-in map (games105, cmu, mixamo)" in printed, printed
     assert "LeftThigh" in printed and "--map MAP.yaml" in printed
+
+
+def test_a_character_of_ones_own_with_a_joint_map_takes_the_import_as_the_humanoid_does(tmp_path):
+    from workers.simulation.motion.character import JOINTS, humanoid_xml
+
+    xml = tmp_path / "me.xml"
+    xml.write_text(humanoid_xml())
+    joints = ",".join(f"{name}={name}" for name, _ in JOINTS)
+    (tmp_path / "own").mkdir()
+    own, _ = imported(tmp_path / "own", GAMES105 / "walk_forward.bvh", "--character", str(xml), "--joints", joints)
+    ours, _ = imported(tmp_path, GAMES105 / "walk_forward.bvh")
+    assert own.read_text() == ours.read_text()
