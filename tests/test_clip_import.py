@@ -3,6 +3,7 @@ clips every tracking task reads; `clip show` of a BVH file; bad input named by f
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -257,3 +258,39 @@ def test_a_character_of_ones_own_with_a_joint_map_takes_the_import_as_the_humano
     own, _ = imported(tmp_path / "own", GAMES105 / "walk_forward.bvh", "--character", str(xml), "--joints", joints)
     ours, _ = imported(tmp_path, GAMES105 / "walk_forward.bvh")
     assert own.read_text() == ours.read_text()
+
+
+CMU = {
+    "RootJoint": "Hips", "lowerback_torso": "Spine1", "torso_head": "Neck1", "{s}Hip": "{Side}UpLeg",
+    "{s}Knee": "{Side}Leg", "{s}Ankle": "{Side}Foot", "{s}Shoulder": "{Side}Arm", "{s}Elbow": "{Side}ForeArm",
+    "{s}Wrist": "{Side}Hand",
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("skeleton, prefix, scale", [("cmu", "", 1.0), ("mixamo", "mixamorig:", 100.0)])
+def test_a_skeleton_named_as_cmu_s_or_mixamo_s_is_recognized_and_imports_within_the_targets(
+    tmp_path, skeleton, prefix, scale
+):
+    """GAMES-105's walk with its joints renamed as CMU's BVH conversion or Mixamo (in centimetres)
+    names them: the built-in map is chosen by the names and fits the skeleton's hierarchy."""
+    from orchestrator.clips import maps, retarget
+    from workers.simulation.motion import character
+
+    names = {}
+    for theirs, ours in CMU.items():
+        for s, side in (("l", "Left"), ("r", "Right")):
+            names[theirs.format(s=s)] = prefix + ours.format(Side=side)
+    if skeleton == "mixamo":
+        names["lowerback_torso"], names["torso_head"] = prefix + "Spine2", prefix + "Neck"
+    motion = variant(bvh.parse((GAMES105 / "walk_forward.bvh").read_text(), "walk"), scale=scale)
+    renamed = bvh.Bvh(
+        "renamed",
+        tuple(replace(j, name=names.get(j.name, j.name)) for j in motion.joints),
+        motion.frame_time,
+        motion.motion,
+    )
+    assert maps.recognize(renamed.names, "renamed") == maps.BUILT_IN[skeleton]
+    humanoid = character.build(character.humanoid_xml(), {n: n for n, _ in character.JOINTS}, (), "humanoid")
+    body_map = maps.BUILT_IN[skeleton]
+    q = retarget.retarget(renamed, humanoid.model, body_map, humanoid.feet, None, slice(None), None).quality
+    assert q.mean_error.mean() <= 0.03 and q.max_error.max() <= 0.08 and q.penetration <= 0.01
