@@ -191,7 +191,7 @@ def retarget(
     orientations = rotations[:, at] @ np.swapaxes(rest_rot[at], 1, 2) @ char_rot
 
     start = time.perf_counter()
-    qpos = _solve(model, bodies, body_map, targets, orientations, fps or bvh.fps)
+    qpos = _solve(model, bodies, ids, body_map, targets, orientations, fps or bvh.fps)
     seconds = time.perf_counter() - start
     achieved = np.empty_like(targets)
     for f, q in enumerate(qpos):
@@ -213,6 +213,7 @@ def retarget(
 def _solve(
     model: mujoco.MjModel,
     bodies: list[str],
+    ids: list[int],
     body_map: BodyMap,
     targets: np.ndarray,
     orientations: np.ndarray,
@@ -226,6 +227,7 @@ def _solve(
     posture = mink.PostureTask(model, cost=1e-3)  # the turns no target fixes stay near rest
     posture.set_target(model.qpos0)
     tasks = [*body_tasks, posture]
+    weights = np.array([body_map.weight(body).position for body in bodies])
     ball = mujoco.mjtJoint.mjJNT_BALL
     speeds = {
         model.joint(j).name: np.full(3 if model.jnt_type[j] == ball else 1, MAX_JOINT_SPEED)
@@ -248,7 +250,7 @@ def _solve(
             bounds = limits[:1] if first else limits
             velocity = mink.solve_ik(configuration, tasks, dt, "daqp", damping=1e-3, limits=bounds)
             configuration.integrate_inplace(velocity, dt)
-            error = sum(float(np.sum(t.compute_error(configuration)[:3] ** 2)) for t in body_tasks)
+            error = float(weights @ np.sum((configuration.data.xpos[ids] - targets[f]) ** 2, axis=1))
             if last - error < IK_TOLERANCE**2:
                 break
             last = error
