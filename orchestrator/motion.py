@@ -26,14 +26,17 @@ from workers.contract.policies import PolicySpec
 from workers.contract.policies.feedback import FeedbackPolicy
 from workers.contract.tasks import TaskSpec
 from workers.simulation.motion.character import HUMANOID_END_EFFECTORS, CharacterError, humanoid_xml
-from workers.simulation.motion.clip import JOINTS, NAMED, ClipError
+from workers.simulation.motion.clip import JOINTS, NAMED, ClipError, parse
 from workers.simulation.tasks import task_info
 
 
 class CharacterFile(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     xml: str = Field(min_length=1, description="an MJCF file; its first joint is the root's free joint")
-    joints: dict[str, str] = Field(min_length=1, description="DeepMimic's joint -> the model's joint")
+    joints: dict[str, str] = Field(
+        default_factory=dict,
+        description="DeepMimic's joint -> the model's joint (none with a clip of the model's generalized positions)",
+    )
     end_effectors: list[str] = Field(default_factory=list, description="bodies whose positions the reward tracks")
 
 
@@ -104,10 +107,17 @@ def _resolve(config_json: str) -> ImitateSpec:
             f"{', '.join(NAMED)}{f'; did you mean {hint[0]!r}?' if hint else ''}"
         )
     clip_text = _read(path, MAX_CLIP_CHARS, "clip")
+    try:
+        clip = parse(clip_text, str(path))
+    except ClipError as exc:
+        raise UserError(f"task.imitate: {exc}") from None
     if isinstance(config.character, CharacterFile):
         xml_path = Path(config.character.xml)
         character, xml = str(xml_path), _read(xml_path, MAX_XML_CHARS, "character model")
         joints, effectors = config.character.joints, tuple(config.character.end_effectors)
+        if not joints and not clip.generalized:
+            raise UserError("task.character.joints: a DeepMimic clip needs a joint map onto the model's joints")
+        joints = joints or {name: name for name, _ in clip.joints}
     else:
         character, xml = "humanoid", humanoid_xml()
         joints, effectors = {name: name for name, _ in JOINTS}, HUMANOID_END_EFFECTORS

@@ -3,9 +3,12 @@ clips every tracking task reads; `clip show` of a BVH file; bad input named by f
 
 from __future__ import annotations
 
+import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
+import gymnasium
 import mujoco
 import numpy as np
 import pytest
@@ -294,3 +297,69 @@ def test_a_skeleton_named_as_cmu_s_or_mixamo_s_is_recognized_and_imports_within_
     body_map = maps.BUILT_IN[skeleton]
     q = retarget.retarget(renamed, humanoid.model, body_map, humanoid.feet, None, slice(None), None).quality
     assert q.mean_error.mean() <= 0.03 and q.max_error.max() <= 0.08 and q.penetration <= 0.01
+
+
+GYM_HUMANOID = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets" / "humanoid.xml"
+GYM_MAP = {
+    "torso": "lowerback_torso", "pelvis": "RootJoint", "right_thigh": "rHip", "right_shin": "rKnee",
+    "right_foot": "rAnkle", "left_thigh": "lHip", "left_shin": "lKnee", "left_foot": "lAnkle",
+    "right_upper_arm": "rShoulder", "right_lower_arm": "rElbow", "left_upper_arm": "lShoulder",
+    "left_lower_arm": "lElbow",
+}  # fmt: skip
+
+
+def test_a_character_without_deepmimic_s_skeleton_gets_its_generalized_positions_which_its_task_follows(tmp_path):
+    """gymnasium's humanoid (hinge joints only, its root the torso): the import writes a clip of its
+    qpos with its joint names, and a tracking task on it, with no joint map, starts in its pose."""
+    mapping = tmp_path / "gym.yaml"
+    mapping.write_text("bodies:\n" + "".join(f"  {body}: {joint}\n" for body, joint in GYM_MAP.items()))
+    clip, printed = imported(
+        tmp_path, GAMES105 / "walk_forward.bvh", "--character", str(GYM_HUMANOID), "--map", str(mapping)
+    )
+    document = json.loads(clip.read_text())
+    model = mujoco.MjModel.from_xml_path(str(GYM_HUMANOID))
+    assert document["Format"] == "qpos" and document["FPS"] == 100.0
+    assert [name for name, _ in document["Joints"]] == [model.joint(j).name for j in range(model.njnt)]
+    assert np.shape(document["Frames"]) == (100, model.nq)
+    config = {
+        "name": "gym-humanoid",
+        "algorithm": "mpc",
+        "task": {"imitate": str(clip), "reference_init": False, "character": {"xml": str(GYM_HUMANOID)}},
+        "policy": {"type": "open_loop", "steps": 4},
+        "seeds": [0],
+        "budget": {"iterations": 4},
+        "params": {"horizon": 0.1, "samples": 4},
+    }
+    result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "run"))
+    assert result.returncode == 0 and "finished" in result.stdout, result.stdout + result.stderr
+    rows = read_metrics(tmp_path / "run")["c0-s0"]
+    assert rows[0]["root_error"] < 0.1 and np.isfinite(rows[-1]["root_error"])
+    deepmimic = {**config["task"], "imitate": "walk"}  # a DeepMimic clip needs the joint map
+    result = run_cli(
+        "run", str(write(tmp_path, {**config, "task": deepmimic})), "--in-process", "--run-dir", str(tmp_path / "x")
+    )
+    assert result.returncode == 2 and "task.character.joints: a DeepMimic clip needs a joint map" in result.stdout
+
+
+QPOS = {"Format": "qpos", "Loop": "none", "FPS": 30, "Joints": [["root", "free"], ["knee", "hinge"]]}
+
+
+@pytest.mark.parametrize(
+    "change, expected",
+    [
+        ({"Format": "bvh"}, "Format must be 'deepmimic' (the default) or 'qpos', got 'bvh'"),
+        ({"FPS": 0}, "FPS must be a number above 0"),
+        ({"Joints": [["knee", "hinge"], ["root", "free"]]}, "the first, and only the first, must be the root's free"),
+        ({"Joints": [["root", "free"], ["knee", "slide"]]}, "Joints must list [NAME, 'free' | 'ball' | 'hinge']"),
+        ({"Frames": [[0, 0, 1, 1, 0, 0, 0, 0.5]] * 2 + [[0, 0, 1, 1, 0, 0, 0]]}, "frame 2: expected 8 numbers, got 7"),
+        ({"Frames": [[0, 0, 1, 0.1, 0, 0, 0, 0.5]] * 2}, "frame 0: the root quaternion has norm 0.1"),
+    ],
+)
+def test_a_malformed_clip_of_generalized_positions_is_refused_naming_what_is_wrong(change, expected):
+    from workers.simulation.motion.clip import ClipError, parse
+
+    document = {**QPOS, "Frames": [[0, 0, 1, 1, 0, 0, 0, 0.5]] * 2, **change}
+    with pytest.raises(ClipError, match=re.escape(expected)):
+        parse(json.dumps(document), "clip.json")
+    parsed = parse(json.dumps({**QPOS, "Frames": [[0, 0, 1, 1, 0, 0, 0, 0.5]] * 3}), "clip.json")
+    assert parsed.generalized and parsed.hinges == ("knee",) and parsed.duration == pytest.approx(2 / 30)

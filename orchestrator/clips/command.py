@@ -8,13 +8,14 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 from pydantic import ValidationError
 from rich.table import Table
 
 from orchestrator.clips import bvh as bvh_file
 from orchestrator.clips import maps
-from orchestrator.clips.deepmimic import clip_text
+from orchestrator.clips.clip_files import KINDS, deepmimic_text, qpos_text
 from orchestrator.clips.retarget import Retargeted, retarget
 from orchestrator.errors import UserError
 from orchestrator.rundir import write_atomic
@@ -35,12 +36,15 @@ def clip(args: argparse.Namespace) -> int:
     return _show_clip(args)
 
 
-def joint_map(args: argparse.Namespace) -> dict[str, str]:
-    """--joints CLIP_JOINT=MODEL_JOINT,... of a --character (humanoid: its own)."""
+def joint_map(args: argparse.Namespace, required: bool = True) -> dict[str, str]:
+    """--joints CLIP_JOINT=MODEL_JOINT,... of a --character (humanoid: its own; none given, where
+    not `required`: a character without DeepMimic's skeleton)."""
     if args.character is None:
         if args.joints is not None:
             raise UserError("--joints maps the joints of a --character")
         return {name: name for name, _ in JOINTS}
+    if args.joints is None and not required:
+        return {}
     pairs = [item.partition("=") for item in (args.joints or "").split(",") if item]
     if not pairs or any(not sep or not a or not b for a, sep, b in pairs):
         raise UserError("--character needs --joints CLIP_JOINT=MODEL_JOINT,... (e.g. chest=abdomen,neck=head)")
@@ -48,7 +52,8 @@ def joint_map(args: argparse.Namespace) -> dict[str, str]:
 
 
 def _character(args: argparse.Namespace) -> characters.Character:
-    joints = joint_map(args)
+    """The character a BVH file is retargeted onto; without --joints, every joint its own."""
+    joints = joint_map(args, required=False)
     if args.character is None:
         return characters.build(characters.humanoid_xml(), joints, (), "humanoid")
     path = Path(args.character)
@@ -57,7 +62,17 @@ def _character(args: argparse.Namespace) -> characters.Character:
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: cannot read the character: {getattr(exc, 'strerror', None) or exc}") from None
     try:
-        return characters.build(xml, joints, (), str(path))
+        if joints:
+            return characters.build(xml, joints, (), str(path))
+        model = mujoco.MjModel.from_xml_string(xml)
+    except (characters.CharacterError, ValueError) as exc:
+        raise UserError(f"--character: {exc}") from None
+    kinds = [int(model.jnt_type[j]) for j in range(model.njnt)]
+    if any(kind not in KINDS for kind in kinds):
+        raise UserError(f"--character: {path}: a clip holds free, ball and hinge joints only; the model has others")
+    own = {model.joint(j).name: 4 if kinds[j] == mujoco.mjtJoint.mjJNT_BALL else 1 for j in range(1, model.njnt)}
+    try:
+        return characters.build(xml, {name: name for name in own}, (), str(path), own)
     except characters.CharacterError as exc:
         raise UserError(f"--character: {exc}") from None
 
@@ -92,7 +107,7 @@ def _show_clip(args: argparse.Namespace) -> int:
     from orchestrator.viewing import motion_recording, serve_until_stopped
 
     task: dict[str, Any] = {"imitate": args.clip}
-    joints = joint_map(args)
+    joints = joint_map(args, required=False)  # none: a clip of the character's generalized positions
     if args.character is not None:
         task["character"] = {"xml": args.character, "joints": joints}
     try:
@@ -131,9 +146,16 @@ def _retargeted(args: argparse.Namespace) -> tuple[characters.Character, bvh_fil
     return character, motion, done
 
 
+def _clip_text(args: argparse.Namespace, character: characters.Character, done: Retargeted, loop: bool) -> str:
+    """DeepMimic's format for a character with DeepMimic's joints, else generalized positions."""
+    if args.character is not None and args.joints is None:
+        return qpos_text(character.model, done.qpos, done.fps, loop)
+    return deepmimic_text(character, done.qpos, done.fps, loop)
+
+
 def import_clip(args: argparse.Namespace) -> int:
     character, _, done = _retargeted(args)
-    text = clip_text(character, done.qpos, done.fps, args.loop)
+    text = _clip_text(args, character, done, args.loop)
     if len(text) > MAX_CLIP_CHARS:
         raise UserError(
             f"{args.clip}: the clip would have {len(text):,} characters; at most {MAX_CLIP_CHARS:,} travel in a job "
@@ -174,10 +196,10 @@ def _show_bvh(args: argparse.Namespace) -> int:
     rec = motion_recording(args, f"clip-{Path(args.clip).stem}")
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "retargeted.txt"
-        path.write_text(clip_text(character, done.qpos, done.fps, loop=False))
+        path.write_text(_clip_text(args, character, done, loop=False))
         task: dict[str, Any] = {"imitate": str(path)}
         if args.character is not None:
-            task["character"] = {"xml": str(Path(args.character).resolve()), "joints": joint_map(args)}
+            task["character"] = {"xml": str(Path(args.character).resolve()), "joints": joint_map(args, False)}
         spec = motion.resolve(motion.ImitateConfig.model_validate(task))
         assert not isinstance(spec, str)
         frames = replay.record_clip(spec, rec, cycles=1)

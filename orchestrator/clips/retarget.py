@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from orchestrator.clips.bvh import Bvh, forward_kinematics
 from orchestrator.clips.maps import BodyMap
 from orchestrator.errors import UserError
+from workers.simulation.motion.character import low_points
 
 IK_ITERATIONS = 10  # at most, per frame (GMR's)
 IK_TOLERANCE = 1e-3  # stop when an iteration improves the squared error by less (m^2)
@@ -129,16 +130,7 @@ def _mapped(bvh: Bvh, model: mujoco.MjModel, body_map: BodyMap) -> tuple[list[st
         raise UserError(f"map: bodies: the character's root body {model.body(root).name!r} must be mapped")
     order = sorted(range(len(ids)), key=lambda k: ids[k])  # parents before children, the root first
     bodies, joints, ids = [bodies[k] for k in order], [joints[k] for k in order], [ids[k] for k in order]
-    parents = _mapped_parents(model, ids)
-    bvh_parents = [j.parent for j in bvh.joints]
-    at = [index[j] for j in joints]
-    for k, parent in enumerate(parents):
-        if k and not _descends(bvh_parents, at[k], at[parent]):
-            raise UserError(
-                f"map: {bodies[k]} follows {joints[k]!r}, which is not below {joints[parent]!r} (what "
-                f"{bodies[parent]} follows) in the skeleton"
-            )
-    return bodies, ids, parents, at
+    return bodies, ids, _mapped_parents(model, ids), [index[j] for j in joints]
 
 
 def retarget(
@@ -269,24 +261,9 @@ def _foot_points(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> n
     for q in qpos:
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
-        rows.append([np.concatenate([_points(model, data, int(g)) for g in ids]) for ids in geoms])
+        rows.append([np.concatenate([low_points(model, data, int(g)) for g in ids]) for ids in geoms])
     width = max(len(p) for p in rows[0])
     return np.array([[np.vstack([p, np.repeat(p[-1:], width - len(p), axis=0)]) for p in row] for row in rows])
-
-
-def _points(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np.ndarray:
-    centre, size, axes = data.geom_xpos[geom], model.geom_size[geom], data.geom_xmat[geom].reshape(3, 3)
-    kind = model.geom_type[geom]
-    down = np.array([0.0, 0.0, 1.0])
-    if kind == mujoco.mjtGeom.mjGEOM_BOX:
-        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-        return centre + (signs * size) @ axes.T
-    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-        return (centre - size[0] * down)[None]
-    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-        ends = centre + np.outer([-size[1], size[1]], axes[:, 2])
-        return ends - size[0] * down
-    return (centre - model.geom_rbound[geom] * down)[None]
 
 
 def _grounded(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, float, float]:

@@ -1,10 +1,16 @@
-"""DeepMimic's motion clips: parsed, checked, turned Z-up and sampled at any time.
+"""Motion clips: parsed, checked, turned Z-up and sampled at any time.
 
-A clip is JSON, `{"Loop": "wrap" | "none", "Frames": [[...], ...]}`. Each frame holds its duration
-(dt), the root position, the root rotation (a quaternion, w first), then the joints in DeepMimic's
-order: a quaternion for each ball joint, an angle for each hinge. DeepMimic is Y-up; MuJoCo is
-Z-up, and (x, y, z) -> (x, -z, y) maps one onto the other (a rotation about x), so a quaternion
-(w, x, y, z) becomes (w, x, -z, y) and a hinge angle about DeepMimic's z becomes one about -y.
+A DeepMimic clip is JSON, `{"Loop": "wrap" | "none", "Frames": [[...], ...]}`. Each frame holds its
+duration (dt), the root position, the root rotation (a quaternion, w first), then the joints in
+DeepMimic's order: a quaternion for each ball joint, an angle for each hinge. DeepMimic is Y-up;
+MuJoCo is Z-up, and (x, y, z) -> (x, -z, y) maps one onto the other (a rotation about x), so a
+quaternion (w, x, y, z) becomes (w, x, -z, y) and a hinge angle about DeepMimic's z becomes one
+about -y.
+
+A clip of MuJoCo generalized positions, for a character without DeepMimic's skeleton, is JSON
+`{"Format": "qpos", "Loop": ..., "FPS": F, "Joints": [[NAME, "free" | "ball" | "hinge"], ...],
+"Frames": [[qpos], ...]}`: the model's joints in qpos order (the first the root's free joint),
+each frame their positions, Z-up as MuJoCo's.
 """
 
 from __future__ import annotations
@@ -65,11 +71,23 @@ class Pose:
 class Clip:
     source: str
     loop: bool
+    joints: tuple[tuple[str, int], ...]  # (name, 4 for a ball joint or 1 for a hinge) in the frames' order
+    generalized: bool  # a clip of a model's generalized positions (its joints its own), not DeepMimic's
     times: np.ndarray  # (frames,) the time of each frame, from 0
     root_pos: np.ndarray  # (frames, 3)
     quats: np.ndarray  # (frames, 1 + len(BALLS), 4), each in the hemisphere of the frame before
     angles: np.ndarray  # (frames, len(HINGES))
     theta: np.ndarray  # (frames - 1, 1 + len(BALLS)): the angle between consecutive quaternions (slerp's)
+
+    @property
+    def balls(self) -> tuple[str, ...]:
+        """The joints whose rotations quats[:, 1:] hold, in order."""
+        return tuple(name for name, width in self.joints if width == 4)
+
+    @property
+    def hinges(self) -> tuple[str, ...]:
+        """The joints whose angles `angles` holds, in order."""
+        return tuple(name for name, width in self.joints if width == 1)
 
     @property
     def duration(self) -> float:
@@ -117,53 +135,105 @@ def z_up_quat(quats: np.ndarray) -> np.ndarray:
 
 
 def parse(text: str, source: str) -> Clip:
-    """A clip from DeepMimic's JSON; raises ClipError naming `source` and the frame at fault."""
+    """A clip from its JSON (DeepMimic's, or generalized positions); raises ClipError naming
+    `source` and the frame at fault."""
     try:
         document = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as exc:
-        raise ClipError(f"{source}: not a DeepMimic clip (JSON): {exc}") from None
+        raise ClipError(f"{source}: not a clip (JSON): {exc}") from None
     if not isinstance(document, dict) or not isinstance(document.get("Frames"), list):
-        raise ClipError(f"{source}: not a DeepMimic clip: expected a JSON object with a 'Frames' list")
+        raise ClipError(f"{source}: not a clip: expected a JSON object with a 'Frames' list")
     loop = document.get("Loop", "none")
     if loop not in ("wrap", "none"):
         raise ClipError(f"{source}: Loop must be 'wrap' or 'none', got {loop!r}")
     frames = document["Frames"]
     if len(frames) < 2:
         raise ClipError(f"{source}: a clip needs at least 2 frames, got {len(frames)}")
-    for i, frame in enumerate(frames):
-        if not isinstance(frame, list) or len(frame) != FRAME_WIDTH:
-            width = len(frame) if isinstance(frame, list) else type(frame).__name__
-            raise ClipError(f"{source}: frame {i}: expected {FRAME_WIDTH} numbers, got {width}")
-        if not all(type(v) in (int, float) and math.isfinite(v) for v in frame):
-            raise ClipError(f"{source}: frame {i}: every entry must be a finite number")
-        if i < len(frames) - 1 and frame[0] <= 0:  # the last frame's dt ends the clip: DeepMimic writes 0
+    if document.get("Format", "deepmimic") == "qpos":
+        return _qpos_clip(document, frames, loop == "wrap", source)
+    if document.get("Format", "deepmimic") != "deepmimic":
+        raise ClipError(f"{source}: Format must be 'deepmimic' (the default) or 'qpos', got {document['Format']!r}")
+    data = _numbers(frames, FRAME_WIDTH, source)
+    for i, frame in enumerate(data[:-1]):  # the last frame's dt ends the clip: DeepMimic writes 0
+        if frame[0] <= 0:
             raise ClipError(f"{source}: frame {i}: dt must be positive, got {frame[0]}")
-    data = np.array(frames, dtype=np.float64)
     columns = {"root": (4, 4)}
     at = 8
     for name, width in JOINTS:
         columns[name] = (at, width)
         at += width
-    quats: dict[str, np.ndarray] = {}
-    for name, (start, width) in columns.items():
-        if width != 4:
-            continue
-        q = data[:, start : start + 4]
-        norms = np.linalg.norm(q, axis=1)
-        low, high = QUATERNION_NORMS
-        bad = np.flatnonzero((norms < low) | (norms > high))
-        if bad.size:
-            i = int(bad[0])
-            raise ClipError(
-                f"{source}: frame {i}: the {name} quaternion has norm {norms[i]:.3g}, expected 1 "
-                f"(within {low} to {high}, which is normalized)"
-            )
-        quats[name] = z_up_quat(q / norms[:, None])
+    quats = {name: z_up_quat(_unit(data[:, a : a + 4], name, source)) for name, (a, w) in columns.items() if w == 4}
     times = np.concatenate([[0.0], np.cumsum(data[:-1, 0])])
-    stacked = np.stack([quats[name] for name in ("root", *BALLS)], axis=1)
-    for i in range(1, len(stacked)):  # q and -q are one rotation: keep neighbours on one side
-        flip = np.einsum("jk,jk->j", stacked[i - 1], stacked[i]) < 0
-        stacked[i, flip] *= -1
     angles = np.stack([data[:, columns[name][0]] for name in HINGES], axis=1)
-    theta = np.arccos(np.minimum(np.einsum("fjk,fjk->fj", stacked[:-1], stacked[1:]), 1.0))
-    return Clip(source, loop == "wrap", times, z_up(data[:, 1:4]), stacked, angles, theta)
+    stacked = np.stack([quats[name] for name in ("root", *BALLS)], axis=1)
+    return _clip(source, loop == "wrap", JOINTS, False, times, z_up(data[:, 1:4]), stacked, angles)
+
+
+def _numbers(frames: list, width: int, source: str) -> np.ndarray:
+    for i, frame in enumerate(frames):
+        if not isinstance(frame, list) or len(frame) != width:
+            got = len(frame) if isinstance(frame, list) else type(frame).__name__
+            raise ClipError(f"{source}: frame {i}: expected {width} numbers, got {got}")
+        if not all(type(v) in (int, float) and math.isfinite(v) for v in frame):
+            raise ClipError(f"{source}: frame {i}: every entry must be a finite number")
+    return np.array(frames, dtype=np.float64)
+
+
+def _unit(q: np.ndarray, name: str, source: str) -> np.ndarray:
+    norms = np.linalg.norm(q, axis=1)
+    low, high = QUATERNION_NORMS
+    bad = np.flatnonzero((norms < low) | (norms > high))
+    if bad.size:
+        i = int(bad[0])
+        raise ClipError(
+            f"{source}: frame {i}: the {name} quaternion has norm {norms[i]:.3g}, expected 1 "
+            f"(within {low} to {high}, which is normalized)"
+        )
+    return q / norms[:, None]
+
+
+WIDTH_OF = {"free": 7, "ball": 4, "hinge": 1}
+
+
+def _qpos_clip(document: dict, frames: list, loop: bool, source: str) -> Clip:
+    fps, joints = document.get("FPS"), document.get("Joints")
+    if not isinstance(fps, (int, float)) or isinstance(fps, bool) or not 0 < fps <= 10_000:
+        raise ClipError(f"{source}: FPS must be a number above 0 and at most 10,000, got {fps!r}")
+    if not isinstance(joints, list) or not all(
+        isinstance(j, list) and len(j) == 2 and isinstance(j[0], str) and j[1] in WIDTH_OF for j in joints
+    ):
+        raise ClipError(f"{source}: Joints must list [NAME, 'free' | 'ball' | 'hinge'] for each joint in qpos order")
+    if not joints or joints[0][1] != "free" or any(kind == "free" for _, kind in joints[1:]):
+        raise ClipError(f"{source}: Joints: the first, and only the first, must be the root's free joint")
+    names = [name for name, _ in joints]
+    if len(set(names)) != len(names):
+        raise ClipError(f"{source}: Joints: a joint is named twice")
+    data = _numbers(frames, sum(WIDTH_OF[kind] for _, kind in joints), source)
+    at, quats, angles = 7, [_unit(data[:, 3:7], names[0], source)], []
+    for name, kind in joints[1:]:
+        if kind == "ball":
+            quats.append(_unit(data[:, at : at + 4], name, source))
+        else:
+            angles.append(data[:, at])
+        at += WIDTH_OF[kind]
+    times = np.arange(len(data)) / float(fps)
+    angle_rows = np.stack(angles, axis=1) if angles else np.zeros((len(data), 0))
+    widths = tuple((name, WIDTH_OF[kind]) for name, kind in joints[1:])
+    return _clip(source, loop, widths, True, times, data[:, 0:3], np.stack(quats, axis=1), angle_rows)
+
+
+def _clip(
+    source: str,
+    loop: bool,
+    joints: tuple[tuple[str, int], ...],
+    generalized: bool,
+    times: np.ndarray,
+    root_pos: np.ndarray,
+    quats: np.ndarray,
+    angles: np.ndarray,
+) -> Clip:
+    for i in range(1, len(quats)):  # q and -q are one rotation: keep neighbours on one side
+        flip = np.einsum("jk,jk->j", quats[i - 1], quats[i]) < 0
+        quats[i, flip] *= -1
+    theta = np.arccos(np.minimum(np.einsum("fjk,fjk->fj", quats[:-1], quats[1:]), 1.0))
+    return Clip(source, loop, joints, generalized, times, root_pos, quats, angles, theta)

@@ -41,8 +41,8 @@ import numpy as np
 
 from workers.contract.motion import TRACKING_COLUMNS, ImitateOptions, ImitateSpec
 from workers.simulation.motion import rotations
-from workers.simulation.motion.character import JOINT_WEIGHTS, ROOT_WEIGHT, Character, build
-from workers.simulation.motion.clip import BALLS, HINGES, Clip, Pose, parse
+from workers.simulation.motion.character import Character, build
+from workers.simulation.motion.clip import Clip, Pose, parse
 
 ACTION_BOUND = 1.0  # radians of offset per target component
 NO_EARLY_TERMINATION = ("crawl", "roll", "getup_faceup", "getup_facedown")
@@ -62,21 +62,22 @@ class Imitation:
             self.max_episode_steps = max(1, math.floor(clip.duration / self.dt + 1e-9))
         early = options.early_termination
         self.early_termination = clip_name not in NO_EARLY_TERMINATION if early is None else early
-        balls = [i for i, name in enumerate(BALLS) if name in character.joints]
-        hinges = [i for i, name in enumerate(HINGES) if name in character.joints]
+        balls = [i for i, name in enumerate(clip.balls) if name in character.joints]
+        hinges = [i for i, name in enumerate(clip.hinges) if name in character.joints]
         self._clip_quats = np.array([0, *(1 + i for i in balls)])  # the root first
         self._clip_angles = np.array(hinges, dtype=np.int64)
-        ball_names, hinge_names = [BALLS[i] for i in balls], [HINGES[i] for i in hinges]
+        ball_names, hinge_names = [clip.balls[i] for i in balls], [clip.hinges[i] for i in hinges]
         adr, dof, ctrl = character.qpos_adr, character.dof_adr, character.ctrl_adr
         self._quat_qpos = np.array([np.arange(3, 7)] + [np.arange(adr[n], adr[n] + 4) for n in ball_names])
         self._angle_qpos = np.array([adr[n] for n in hinge_names], dtype=np.int64)
-        self._ball_dofs = np.array([np.arange(dof[n], dof[n] + 3) for n in ball_names]).reshape(-1, 3)
+        self._ball_dofs = np.array([np.arange(dof[n], dof[n] + 3) for n in ball_names], dtype=np.int64).reshape(-1, 3)
         self._hinge_dofs = np.array([dof[n] for n in hinge_names], dtype=np.int64)
         self._joint_dofs = np.concatenate([self._ball_dofs.ravel(), self._hinge_dofs])
-        self._ball_ctrl = np.array([np.arange(ctrl[n], ctrl[n] + 3) for n in ball_names]).reshape(-1, 3)
+        self._ball_ctrl = np.array([np.arange(ctrl[n], ctrl[n] + 3) for n in ball_names], dtype=np.int64).reshape(-1, 3)
         self._hinge_ctrl = np.array([ctrl[n] for n in hinge_names], dtype=np.int64)
-        self._ball_w = np.array([JOINT_WEIGHTS[n] for n in ball_names])
-        self._hinge_w = np.array([JOINT_WEIGHTS[n] for n in hinge_names])
+        self._ball_w = np.array([character.weights[n] for n in ball_names])
+        self._hinge_w = np.array([character.weights[n] for n in hinge_names])
+        self._root_w = character.root_weight
         self._frame_qpos, self._frame_qvel = self._frames()
         self._forbidden = np.ones(model.ngeom, dtype=bool)
         self._forbidden[np.isin(model.geom_bodyid, character.feet)] = False
@@ -266,11 +267,11 @@ class Imitation:
         quat_angles = rotations.angle_between(sim.qpos[self._quat_qpos], ref.qpos[self._quat_qpos])
         hinge_err = sim.qpos[self._angle_qpos] - ref.qpos[self._angle_qpos]
         root_angle = quat_angles[0]
-        pose_err = ROOT_WEIGHT * root_angle**2 + self._ball_w @ quat_angles[1:] ** 2 + self._hinge_w @ hinge_err**2
+        pose_err = self._root_w * root_angle**2 + self._ball_w @ quat_angles[1:] ** 2 + self._hinge_w @ hinge_err**2
         dv = sim.qvel - ref.qvel
         d_omega = sim.cvel[root, :3] - ref.cvel[root, :3]
         vel_err = (
-            ROOT_WEIGHT * d_omega @ d_omega
+            self._root_w * d_omega @ d_omega
             + self._ball_w @ (dv[self._ball_dofs] ** 2).sum(axis=1)
             + self._hinge_w @ dv[self._hinge_dofs] ** 2
         )
@@ -344,5 +345,6 @@ def episode_row(sums: np.ndarray, steps: int) -> np.ndarray:
 def from_spec(spec: ImitateSpec) -> Imitation:
     """The task a spec describes; raises ClipError or CharacterError naming what is wrong."""
     motion = parse(spec.clip_text, spec.clip)
-    body = build(spec.character_xml, dict(spec.joints), spec.end_effectors, spec.character)
+    widths = dict(motion.joints)
+    body = build(spec.character_xml, dict(spec.joints), spec.end_effectors, spec.character, widths)
     return Imitation(motion, body, spec, spec.clip)
