@@ -363,3 +363,15 @@ def test_a_malformed_clip_of_generalized_positions_is_refused_naming_what_is_wro
         parse(json.dumps(document), "clip.json")
     parsed = parse(json.dumps({**QPOS, "Frames": [[0, 0, 1, 1, 0, 0, 0, 0.5]] * 3}), "clip.json")
     assert parsed.generalized and parsed.hinges == ("knee",) and parsed.duration == pytest.approx(2 / 30)
+
+
+def test_frames_and_fps_import_a_stretch_of_the_clip_resampled(tmp_path):
+    whole, _ = imported(tmp_path, GAMES105 / "walk_forward.bvh")
+    (tmp_path / "part").mkdir()
+    part, printed = imported(tmp_path / "part", GAMES105 / "walk_forward.bvh", "--frames", "10:61", "--fps", "25")
+    assert "13 frames at 25 fps" in printed  # 0.5 s from frame 10, every 4th frame of 100 fps
+    lifted = body_positions(part)[:, :, :2]  # the ground placement may differ in height alone
+    np.testing.assert_allclose(lifted, body_positions(whole)[10:61:4, :, :2], atol=0.01)
+    for flags, expected in ((("--frames", "5"), "--frames: expected A:B"), (("--fps", "0"), "--fps: expected a rate")):
+        result = run_cli("clip", "import", str(GAMES105 / "walk_forward.bvh"), "-o", str(tmp_path / "x.txt"), *flags)
+        assert result.returncode == 2 and expected in result.stdout and not (tmp_path / "x.txt").exists()

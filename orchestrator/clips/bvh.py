@@ -208,9 +208,3 @@ def forward_kinematics(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
             positions[:, k] = positions[:, joint.parent] + np.einsum("fij,fj->fi", parent, translation)
             rotations[:, k] = parent @ local
     return positions, rotations
-
-
-def end_sites(bvh: Bvh, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
-    """(frames, joints with an End Site, 3): where each End Site is, for drawing the skeleton."""
-    ends = [(k, j.end_site) for k, j in enumerate(bvh.joints) if j.end_site is not None]
-    return np.stack([positions[:, k] + rotations[:, k] @ offset for k, offset in ends], axis=1)
