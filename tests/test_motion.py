@@ -399,3 +399,31 @@ def test_clip_paths_are_relative_to_the_sweep_file_and_kept_absolute(tmp_path):
     ):
         bad = run_cli("run", str(write(tmp_path, {**IMITATE_ARS, "task": task})), "--in-process")
         assert bad.returncode == 2 and expected in " ".join(bad.stdout.split()), bad.stdout
+
+
+def test_fall_bodies_make_only_those_bodies_touching_the_ground_a_fall(tmp_path):
+    """Cartwheel under PD control alone: a hand touches down at step 33, a fall by the default rule
+    (any body but the feet) and not by DeepMimic's (pelvis, torso, head), under which it runs on
+    until the torso lands."""
+    from tests.test_tracking_methods import run_job
+    from workers.contract.planning import Simulate, Simulated
+    from workers.contract.policies.open_loop import OpenLoopPolicy
+
+    window = Simulate(start=np.zeros(0), offsets=np.zeros((100, 28)), sigma=0.0, noise_seed=0)
+    steps = {}
+    for rule in (None, ("pelvis", "torso", "head")):
+        task = resolve(ImitateConfig(imitate="cartwheel", reference_init=False, fall_bodies=rule))
+        [done] = run_job(task, OpenLoopPolicy(steps=100), window)
+        assert isinstance(done, Simulated) and done.ended
+        steps[rule] = len(done.actions)
+    assert steps[None] == 33 and steps[("pelvis", "torso", "head")] > 33
+    config = {
+        "name": "x",
+        "algorithm": "cma_es",
+        "task": {"imitate": "walk", "fall_bodies": ["pelvis", "tail"]},
+        "policy": {"type": "linear"},
+        "seeds": [0],
+        "budget": {"episodes": 4},
+    }
+    result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "run"))
+    assert result.returncode == 2 and "fall_bodies: the model has no body 'tail'" in result.stdout, result.stdout

@@ -64,6 +64,12 @@ class ImitateOptions(BaseModel):
         description="end an episode when a body other than the feet touches the ground "
         "(default: on, except for crawl, roll and the getup clips)",
     )
+    fall_bodies: tuple[str, ...] | None = Field(
+        None,
+        max_length=1000,
+        description="the bodies whose touching the ground is a fall (default: every body but the feet; "
+        "DeepMimic's humanoid: pelvis, torso, head)",
+    )
     reference_init: bool = Field(True, description="start each episode at a seeded random time of the clip")
     control_hz: float = Field(30.0, gt=0, le=1000, description="PD targets per second (DeepMimic: 30)")
     episode_seconds: float = Field(10.0, gt=0, le=3600, description="episode length for looping clips")

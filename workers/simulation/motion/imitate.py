@@ -41,7 +41,7 @@ import numpy as np
 
 from workers.contract.motion import TRACKING_COLUMNS, ImitateOptions, ImitateSpec
 from workers.simulation.motion import rotations
-from workers.simulation.motion.character import Character, build
+from workers.simulation.motion.character import Character, CharacterError, build
 from workers.simulation.motion.clip import Clip, Pose, parse
 
 ACTION_BOUND = 1.0  # radians of offset per target component
@@ -79,8 +79,14 @@ class Imitation:
         self._hinge_w = np.array([character.weights[n] for n in hinge_names])
         self._root_w = character.root_weight
         self._frame_qpos, self._frame_qvel = self._frames()
-        self._forbidden = np.ones(model.ngeom, dtype=bool)
-        self._forbidden[np.isin(model.geom_bodyid, character.feet)] = False
+        if options.fall_bodies is None:
+            self._forbidden = ~np.isin(model.geom_bodyid, character.feet)
+        else:
+            fall = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in options.fall_bodies]
+            if min(fall, default=0) < 0:
+                missing = options.fall_bodies[fall.index(-1)]
+                raise CharacterError(f"fall_bodies: the model has no body {missing!r}")
+            self._forbidden = np.isin(model.geom_bodyid, fall)
         self._floor = np.zeros(model.ngeom, dtype=bool)
         self._floor[character.floor_geoms] = True
         self._forbidden[self._floor] = False
