@@ -1,8 +1,8 @@
 """Retargeting a BVH skeleton's motion onto a MuJoCo character by inverse kinematics (GMR's recipe).
 
 1. The skeleton's forward kinematics, turned Z-up (its up axis: from its feet to its root at rest)
-   and about the vertical so that its rest pose faces as the character's does (its right-to-left
-   hip axis onto the character's).
+   and about the vertical so that its rest pose faces as the character's does (the line from its
+   right foot to its left onto the character's).
 2. Targets: the root's and the feet's paths (the lowest two mapped bodies at rest) scaled by
    `scale` (auto: the character's leg length over the skeleton's, so metres and centimetres import
    alike), so that the feet stand where the skeleton's do; every other mapped body at its
@@ -12,8 +12,9 @@
    rest pose.
 3. Each frame's differential IK (mink: a frame task per mapped body, a small posture task for the
    turns no target fixes, a velocity limit of 3 pi rad/s), warm-started from the frame before.
-4. The character lowered or raised so that in each contact phase (the lowest foot still) the
-   lowest foot touches the ground, the offset linear between phases.
+4. The character lowered or raised so that in every contact frame (its lowest foot within
+   GROUND_BAND of the clip's lowest) the lowest foot touches the ground, the lift linear across the
+   frames between (a run's flights).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from orchestrator.errors import UserError
 from workers.simulation.motion.character import low_points
 
 IK_ITERATIONS = 10  # at most, per frame (GMR's)
-IK_TOLERANCE = 1e-3  # stop when an iteration improves the squared error by less (m^2)
+IK_TOLERANCE = 1e-3  # m: stop when an iteration improves the squared error by less than its square
 MAX_JOINT_SPEED = 3 * np.pi  # rad/s
 GROUND_BAND = 0.03  # m: a frame whose lowest foot is this close to the clip's lowest is in contact
 CONTACT = 0.01  # m: a foot whose lowest point is this close to the ground touches it (for sliding)
