@@ -152,15 +152,15 @@ def low_points(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np.ndar
     sphere's bottom (another shape's centre less its bounding radius), (points, 3)."""
     centre, size, axes = data.geom_xpos[geom], model.geom_size[geom], data.geom_xmat[geom].reshape(3, 3)
     kind = model.geom_type[geom]
-    down = np.array([0.0, 0.0, 1.0])
+    up = np.array([0.0, 0.0, 1.0])
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
         signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
         return centre + (signs * size) @ axes.T
     if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-        return (centre - size[0] * down)[None]
+        return (centre - size[0] * up)[None]
     if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-        return centre + np.outer([-size[1], size[1]], axes[:, 2]) - size[0] * down
-    return (centre - model.geom_rbound[geom] * down)[None]
+        return centre + np.outer([-size[1], size[1]], axes[:, 2]) - size[0] * up
+    return (centre - model.geom_rbound[geom] * up)[None]
 
 
 def _body(model: mujoco.MjModel, name: str, source: str) -> int:
