@@ -375,3 +375,39 @@ def test_frames_and_fps_import_a_stretch_of_the_clip_resampled(tmp_path):
     for flags, expected in ((("--frames", "5"), "--frames: expected A:B"), (("--fps", "0"), "--fps: expected a rate")):
         result = run_cli("clip", "import", str(GAMES105 / "walk_forward.bvh"), "-o", str(tmp_path / "x.txt"), *flags)
         assert result.returncode == 2 and expected in result.stdout and not (tmp_path / "x.txt").exists()
+
+
+def test_mangled_bvh_text_is_refused_as_a_bvh_error_never_another_exception():
+    """A thousand seeded cuts, insertions, deletions and shuffles of a real file."""
+    text = (GAMES105 / "walk_forward.bvh").read_text()
+    rng = np.random.default_rng(0)
+    pieces = ["{", "}", "\n", "x", " ", "-", "1e999", "JOINT a\n", "End Site\n", "ROOT r\n", "CHANNELS 3 Xrotation\n"]
+    for _ in range(1000):
+        at = int(rng.integers(len(text)))
+        kind = int(rng.integers(4))
+        if kind == 0:
+            mangled = text[:at]
+        elif kind == 1:
+            mangled = text[:at] + pieces[int(rng.integers(len(pieces)))] + text[at:]
+        elif kind == 2:
+            mangled = text[:at] + text[at + int(rng.integers(50)) :]
+        else:
+            lines = text.split("\n")
+            head = lines[: int(rng.integers(1, 60))]
+            rng.shuffle(head)
+            mangled = "\n".join(head + lines[len(head) :])
+        try:
+            bvh.parse(mangled, "mangled.bvh")
+        except bvh.BvhError as exc:
+            assert str(exc).startswith("mangled.bvh:")
+
+
+def test_a_skeleton_with_no_leg_at_rest_exits_2(tmp_path):
+    motion = bvh.parse((GAMES105 / "walk_forward.bvh").read_text(), "walk")
+    flat = bvh.Bvh(
+        "flat", tuple(replace(j, offset=np.zeros(3)) for j in motion.joints), motion.frame_time, motion.motion
+    )
+    source = tmp_path / "flat.bvh"
+    source.write_text(text_of(flat))
+    result = run_cli("clip", "import", str(source), "-o", str(tmp_path / "x.txt"))
+    assert result.returncode == 2 and "no leg to scale by" in result.stdout and not (tmp_path / "x.txt").exists()

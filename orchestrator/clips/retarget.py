@@ -161,6 +161,8 @@ def retarget(
     char_pos, char_rot = data.xpos[ids].copy(), data.xmat[ids].reshape(-1, 3, 3).copy()
     a, b = np.argsort(char_pos[:, 2])[:2]  # the lowest two mapped bodies at rest: the feet's
     leg = rest_pos[at[0]] - (rest_pos[at[a]] + rest_pos[at[b]]) / 2  # the skeleton's, root above feet
+    if np.linalg.norm(leg) < 1e-9:
+        raise UserError(f"{bvh.source}: at rest the skeleton's root is where its feet are: no leg to scale by")
     up = _up_turn(leg)
     char_leg = char_pos[0, 2] - (char_pos[a, 2] + char_pos[b, 2]) / 2
     factor = scale if scale is not None else char_leg / np.linalg.norm(leg)
@@ -184,7 +186,12 @@ def retarget(
     orientations = rotations[:, at] @ np.swapaxes(rest_rot[at], 1, 2) @ char_rot
 
     start = time.perf_counter()
-    qpos = _solve(model, bodies, ids, body_map, targets, orientations, fps or bvh.fps)
+    try:
+        qpos = _solve(model, bodies, ids, body_map, targets, orientations, fps or bvh.fps)
+    except mink.MinkError as exc:
+        raise UserError(f"{bvh.source}: the inverse kinematics failed: {exc}") from None
+    if not np.isfinite(qpos).all():
+        raise UserError(f"{bvh.source}: the inverse kinematics diverged (non-finite positions)")
     seconds = time.perf_counter() - start
     achieved = np.empty_like(targets)
     for f, q in enumerate(qpos):
