@@ -4,8 +4,8 @@
 
 Each BVH file (default: the four GAMES-105 clips in tests/data/games105/) is retargeted as
 `clip import` does, with its built-in map, and measured: the mapped bodies' position errors, the
-feet's penetration and sliding (and the clip's own feet's sliding, measured as the retargeted
-feet's), and the IK's time (the median of three imports, one process, on this machine).
+feet's penetration and sliding (and the clip's own feet's sliding on the same floor, measured as
+the retargeted feet's), and the IK's time (the median of three imports, one process, on this machine).
 """
 
 from __future__ import annotations
@@ -40,8 +40,9 @@ def main() -> None:
         "targets (the skeleton's root and feet scaled by leg length, the other bodies at the humanoid's",
         "bone lengths in the skeleton's directions), in metres. Sliding is the most a foot's lowest",
         "point moves over the ground in one frame while it is within 1 cm of the ground in both; the",
-        "clip's own is its foot joints' in the same way. IK time: median of three imports in one",
-        "process on this project's 2-core machine.",
+        "clip's own is the same of the skeleton's feet (their joints and End Sites, scaled and placed on",
+        "the same floor). IK time: median of three imports in one process on this project's 2-core",
+        "machine.",
         "",
         "| clip | frames | fps | mean error | max error | worst body | below the floor | sliding "
         "| the clip's own sliding | IK time | per 1,000 frames |",

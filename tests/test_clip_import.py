@@ -136,6 +136,8 @@ def test_each_games105_clip_imports_close_to_its_skeleton_with_its_feet_on_the_f
     q = done.quality
     assert q.mean_error.mean() <= 0.03 and q.max_error.max() <= 0.08, (q.mean_error.mean(), q.max_error.max())
     assert q.penetration <= 0.01
+    if name == "walk_forward":  # its feet slide less than the clip's own do, on the same floor
+        assert q.sliding <= 0.011 and q.source_sliding > 2 * q.sliding, (q.sliding, q.source_sliding)
     assert q.frames == len(motion.motion) and done.qpos.shape == (len(motion.motion), humanoid.model.nq)
     clip, printed = imported(tmp_path, GAMES105 / f"{name}.bvh")
     np.testing.assert_allclose(body_positions(clip)[:, 0], done.qpos[:, :3], atol=1e-9)  # the pelvis, written

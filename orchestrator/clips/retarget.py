@@ -48,7 +48,7 @@ class Quality:
     max_error: np.ndarray  # (bodies,) m
     penetration: float  # m, the deepest any foot goes below the floor
     sliding: float  # m per frame, the most a foot in contact moves over the ground in one frame
-    source_sliding: float  # the same of the skeleton's own feet (scaled), what the clip brings
+    source_sliding: float  # the same of the skeleton's own feet on the same floor: what the clip brings
     frames: int
     seconds: float  # the IK's wall time
 
@@ -201,7 +201,7 @@ def retarget(
     errors = np.linalg.norm(achieved - targets, axis=2)
     lift, penetration, sliding = _grounded(model, qpos, feet)
     qpos[:, 2] += lift
-    source = _source_sliding(bvh, factor * positions, [at[a], at[b]])
+    source = _source_sliding(bvh, positions, rotations, factor, lift, [at[a], at[b]])
     quality = Quality(
         tuple(bodies), errors.mean(axis=0), errors.max(axis=0), penetration, sliding, source, len(qpos), seconds
     )
@@ -295,20 +295,26 @@ def _grounded(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> tupl
     return lift, float(max(0.0, -grounded.min())), float(slides.max()) if slides.size else 0.0
 
 
-def _source_sliding(bvh: Bvh, positions: np.ndarray, feet: list[int]) -> float:
-    """The most the skeleton's lowest joint of a foot (the foot's joint or one below it) moves over
-    the ground in a frame while within CONTACT of the clip's lowest, as _grounded measures the
-    character's."""
+def _source_sliding(
+    bvh: Bvh, positions: np.ndarray, rotations: np.ndarray, factor: float, lift: np.ndarray, feet: list[int]
+) -> float:
+    """What _grounded measures of the character, of the skeleton's own feet on the same floor: the
+    most a foot's lowest point (its joint, the joints below it and their End Sites; turned, scaled
+    by `factor` and lifted as the character) moves over the ground in a frame while within CONTACT
+    of it in both frames."""
     parents = [j.parent for j in bvh.joints]
     slides = []
     for foot in feet:
         below = [k for k in range(len(parents)) if k == foot or _descends(parents, k, foot)]
-        z = positions[:, below, 2]
-        lowest = z.argmin(axis=1)
-        low = z[np.arange(len(z)), lowest]
-        touching = low - positions[..., 2].min() < CONTACT
-        frames = np.flatnonzero(touching[1:] & touching[:-1]) + 1
-        joint = np.array(below)[lowest[frames]]
-        moved = positions[frames, joint, :2] - positions[frames - 1, joint, :2]
-        slides.extend(np.linalg.norm(moved, axis=1))
+        points = [positions[:, k] for k in below]
+        points += [
+            positions[:, k] + rotations[:, k] @ j.end_site for k in below if (j := bvh.joints[k]).end_site is not None
+        ]
+        ground = factor * np.stack(points, axis=1)  # (frames, points, 3)
+        ground[..., 2] += lift[:, None]
+        lowest = ground[..., 2].argmin(axis=1)
+        frames = np.arange(1, len(ground))
+        now, before = ground[frames, lowest[1:]], ground[frames - 1, lowest[1:]]
+        touching = (now[:, 2] < CONTACT) & (before[:, 2] < CONTACT)
+        slides.extend(np.linalg.norm((now - before)[:, :2], axis=1)[touching])
     return float(max(slides, default=0.0))
