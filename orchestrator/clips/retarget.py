@@ -277,44 +277,42 @@ def _foot_points(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> n
 def _grounded(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Each frame's lift (m) that puts the lowest foot on the ground in contact frames (those whose
     lowest foot is within GROUND_BAND of the clip's lowest), linear across the flights between; then
-    the deepest penetration (m) and the most a foot's lowest point slides over the ground in one
-    frame while it and the frame before are within CONTACT of it (m)."""
+    the deepest penetration (m) and the most a foot slides in contact (`_slides`, m)."""
     points = _foot_points(model, qpos, feet)  # (frames, feet, points, 3)
-    frames, at = np.arange(len(qpos)), np.arange(len(feet))
-    lowest = points[..., 2].argmin(axis=2)  # (frames, feet): each foot's lowest point
-    low = np.take_along_axis(points[..., 2], lowest[..., None], axis=2)[..., 0]
+    frames = np.arange(len(qpos))
+    low = points[..., 2].min(axis=2)  # (frames, feet)
     floor = low.min(axis=1)
     contact = floor - floor.min() < GROUND_BAND
     lift = np.interp(frames, frames[contact], -floor[contact])
-    grounded = low + lift[:, None]
-    # how far each foot's lowest point of frame f moved since frame f - 1 (the same point of it)
-    moved = points[frames[1:, None], at, lowest[1:]] - points[frames[:-1, None], at, lowest[1:]]
-    slide = np.linalg.norm(moved[..., :2], axis=2)
-    touching = grounded < CONTACT
-    slides = slide[touching[1:] & touching[:-1]]
-    return lift, float(max(0.0, -grounded.min())), float(slides.max()) if slides.size else 0.0
+    slides = np.concatenate([_slides(points[:, k], lift) for k in range(len(feet))])
+    return lift, float(max(0.0, -(low + lift[:, None]).min())), float(slides.max()) if slides.size else 0.0
+
+
+def _slides(points: np.ndarray, lift: np.ndarray) -> np.ndarray:
+    """Of one foot's candidate contact points (frames, points, 3), each frame raised by `lift`: how
+    far the foot's lowest point of a frame moved over the ground since the frame before (the same
+    point), in the frames where the foot's lowest point is within CONTACT of the ground in both."""
+    z = points[..., 2] + lift[:, None]
+    lowest = z.argmin(axis=1)
+    low = z[np.arange(len(z)), lowest]
+    frames = np.arange(1, len(points))
+    moved = points[frames, lowest[1:], :2] - points[frames - 1, lowest[1:], :2]
+    return np.linalg.norm(moved, axis=1)[(low[1:] < CONTACT) & (low[:-1] < CONTACT)]
 
 
 def _source_sliding(
     bvh: Bvh, positions: np.ndarray, rotations: np.ndarray, factor: float, lift: np.ndarray, feet: list[int]
 ) -> float:
     """What _grounded measures of the character, of the skeleton's own feet on the same floor: the
-    most a foot's lowest point (its joint, the joints below it and their End Sites; turned, scaled
-    by `factor` and lifted as the character) moves over the ground in a frame while within CONTACT
-    of it in both frames."""
+    most a foot slides in contact, its points its joint, the joints below it and their End Sites
+    (turned, scaled by `factor` and lifted as the character)."""
     parents = [j.parent for j in bvh.joints]
-    slides = []
+    slides: list[float] = []
     for foot in feet:
         below = [k for k in range(len(parents)) if k == foot or _descends(parents, k, foot)]
         points = [positions[:, k] for k in below]
         points += [
             positions[:, k] + rotations[:, k] @ j.end_site for k in below if (j := bvh.joints[k]).end_site is not None
         ]
-        ground = factor * np.stack(points, axis=1)  # (frames, points, 3)
-        ground[..., 2] += lift[:, None]
-        lowest = ground[..., 2].argmin(axis=1)
-        frames = np.arange(1, len(ground))
-        now, before = ground[frames, lowest[1:]], ground[frames - 1, lowest[1:]]
-        touching = (now[:, 2] < CONTACT) & (before[:, 2] < CONTACT)
-        slides.extend(np.linalg.norm((now - before)[:, :2], axis=1)[touching])
+        slides.extend(_slides(factor * np.stack(points, axis=1), lift))
     return float(max(slides, default=0.0))
