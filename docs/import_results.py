@@ -4,8 +4,9 @@
 
 Each BVH file (default: the four GAMES-105 clips in tests/data/games105/) is retargeted as
 `clip import` does, with its built-in map, and measured: the mapped bodies' position errors, the
-feet's penetration and sliding (and the clip's own feet's sliding on the same floor, measured as
-the retargeted feet's), and the IK's time (the median of three imports, one process, on this machine).
+feet's penetration and sliding in the skeleton's stances (and the clip's own feet's sliding on the
+same floor, measured as the retargeted feet's), and the IK's time (the median of three imports, one
+process, on this machine).
 """
 
 from __future__ import annotations
@@ -37,12 +38,14 @@ def main() -> None:
         f"Made by `python docs/import_results.py {names}` (do not edit by hand): each clip retargeted",
         "onto choreograph's humanoid by its built-in map, as `choreograph clip import` does",
         "(orchestrator/clips/retarget.py says how). Errors are the mapped bodies' origins against their",
-        "targets (the skeleton's root and feet scaled by leg length, the other bodies at the humanoid's",
-        "bone lengths in the skeleton's directions), in metres. Sliding is the most a foot's lowest",
-        "point moves over the ground in one frame while it is within 1 cm of the ground in both; the",
-        "clip's own is the same of the skeleton's feet (their joints and End Sites, scaled and placed on",
-        "the same floor). IK time: median of three imports in one process on this project's 2-core",
-        "machine.",
+        "targets, in metres: the skeleton's hips and feet scaled by leg length (the root where the humanoid's",
+        "pelvis sits on its hips), the bodies on the pelvis and torso (hips, shoulders, neck) where the",
+        "humanoid's sit on them, turning as the skeleton's do, and the limbs at the humanoid's bone lengths in",
+        "the skeleton's directions. Sliding is the most a foot's lowest point moves over the ground in one",
+        "frame of the skeleton's stances (its foot's lowest point within 3 cm of the lowest it gets and slower",
+        "than 0.5 m/s, as mocap tools label contacts) while within 1 cm of the ground; the clip's own is the",
+        "same of the skeleton's feet (their joints and End Sites, scaled and placed on the same floor). IK",
+        "time: median of three imports in one process on this project's 2-core machine.",
         "",
         "| clip | frames | fps | mean error | max error | worst body | below the floor | sliding "
         "| the clip's own sliding | IK time | per 1,000 frames |",

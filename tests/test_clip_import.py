@@ -123,6 +123,23 @@ def test_a_clip_written_as_bvh_and_imported_back_moves_its_bodies_within_a_milli
     assert "all" in printed
 
 
+def test_where_a_skeleton_puts_its_root_and_shoulder_joints_does_not_move_the_character(tmp_path):
+    """CMU's Hips sit 10 cm above its hip joints and its shoulders level with its Spine1, where the
+    humanoid's pelvis is level with its hips and its shoulders 24 cm above its torso's origin: the
+    same walk with GAMES-105's root raised 10 cm above its hips and its clavicles lowered 12 cm
+    imports to the same motion, within 2 cm (the IK stops within a millimetre of its targets, from
+    the frame before)."""
+    text = (GAMES105 / "walk_forward.bvh").read_text()
+    moved = text.replace("0.100000  -0.051395   0.000000", "0.100000  -0.151395   0.000000")
+    moved = moved.replace("0.001000   0.157500   0.000000", "0.001000   0.037500   0.000000")
+    assert moved.count("-0.151395") == 2 and moved.count("0.037500") == 2
+    source = tmp_path / "raised.bvh"
+    source.write_text(moved)
+    raised, printed = imported(tmp_path, source)
+    original, _ = imported(tmp_path, GAMES105 / "walk_forward.bvh")
+    np.testing.assert_allclose(body_positions(raised), body_positions(original), atol=0.02)
+
+
 @pytest.mark.parametrize("name", CLIPS)
 def test_each_games105_clip_imports_close_to_its_skeleton_with_its_feet_on_the_floor(tmp_path, name):
     from orchestrator.clips import maps, retarget
@@ -136,8 +153,8 @@ def test_each_games105_clip_imports_close_to_its_skeleton_with_its_feet_on_the_f
     q = done.quality
     assert q.mean_error.mean() <= 0.03 and q.max_error.max() <= 0.08, (q.mean_error.mean(), q.max_error.max())
     assert q.penetration <= 0.01
-    if name == "walk_forward":  # its feet slide less than the clip's own do, on the same floor
-        assert q.sliding <= 0.011 and q.source_sliding > 2 * q.sliding, (q.sliding, q.source_sliding)
+    if name == "walk_forward":  # the issue's target: feet in stance slide at most 1 cm a frame
+        assert q.sliding <= 0.01, q.sliding
     assert q.frames == len(motion.motion) and done.qpos.shape == (len(motion.motion), humanoid.model.nq)
     clip, printed = imported(tmp_path, GAMES105 / f"{name}.bvh")
     np.testing.assert_allclose(body_positions(clip)[:, 0], done.qpos[:, :3], atol=1e-9)  # the pelvis, written
@@ -249,7 +266,7 @@ def test_a_map_that_does_not_fit_exits_2_naming_what_is_missing(tmp_path):
     renamed.write_text(source.read_text().replace("lHip", "LeftThigh"))
     result = run_cli("clip", "import", str(renamed), "-o", str(tmp_path / "x.txt"))
     printed = " ".join(result.stdout.split())
-    assert result.returncode == 2 and "no built-in map (games105, cmu, mixamo)" in printed, printed
+    assert result.returncode == 2 and "no built-in map (games105, cmu, lafan1, mixamo)" in printed, printed
     assert "LeftThigh" in printed and "--map MAP.yaml" in printed
 
 
@@ -272,12 +289,15 @@ CMU = {
 }  # fmt: skip
 
 
-@pytest.mark.parametrize("skeleton, prefix, scale", [("cmu", "", 1.0), ("mixamo", "mixamorig:", 100.0)])
-def test_a_skeleton_named_as_cmu_s_or_mixamo_s_is_recognized_and_imports_within_the_targets(
+@pytest.mark.parametrize(
+    "skeleton, prefix, scale", [("cmu", "", 1.0), ("lafan1", "", 100.0), ("mixamo", "mixamorig:", 100.0)]
+)
+def test_a_skeleton_named_as_cmu_s_lafan1_s_or_mixamo_s_is_recognized_and_imports_within_the_targets(
     tmp_path, skeleton, prefix, scale
 ):
-    """GAMES-105's walk with its joints renamed as CMU's BVH conversion or Mixamo (in centimetres)
-    names them: the built-in map is chosen by the names and fits the skeleton's hierarchy."""
+    """GAMES-105's walk with its joints renamed as CMU's BVH conversion, LAFAN1 or Mixamo (the last
+    two in centimetres) names them: the built-in map is chosen by the names and fits the skeleton's
+    hierarchy."""
     from orchestrator.clips import maps, retarget
     from workers.simulation.motion import character
 
@@ -287,6 +307,8 @@ def test_a_skeleton_named_as_cmu_s_or_mixamo_s_is_recognized_and_imports_within_
             names[theirs.format(s=s)] = prefix + ours.format(Side=side)
     if skeleton == "mixamo":
         names["lowerback_torso"], names["torso_head"] = prefix + "Spine2", prefix + "Neck"
+    if skeleton == "lafan1":
+        names["lowerback_torso"], names["torso_head"] = "Spine2", "Head"
     motion = variant(bvh.parse((GAMES105 / "walk_forward.bvh").read_text(), "walk"), scale=scale)
     renamed = bvh.Bvh(
         "renamed",
@@ -413,3 +435,19 @@ def test_a_skeleton_with_no_leg_at_rest_exits_2(tmp_path):
     source.write_text(text_of(flat))
     result = run_cli("clip", "import", str(source), "-o", str(tmp_path / "x.txt"))
     assert result.returncode == 2 and "no leg to scale by" in result.stdout and not (tmp_path / "x.txt").exists()
+
+
+def test_a_stance_is_a_planted_foot_and_a_swing_skimming_the_floor_is_none():
+    """Sliding is measured in the skeleton's stances: its foot near the lowest it gets and slow. A
+    swing 8 mm above the floor at 2 m/s (GAMES-105's walk skims the floor so) is no stance, though
+    it is within a centimetre of the ground."""
+    from orchestrator.clips import retarget
+
+    fps, frames = 100.0, 40
+    x = np.concatenate([np.full(15, 0.3), 0.3 + 0.02 * np.arange(1, 11), np.full(15, 0.5 + 0.0005 * np.arange(15))])
+    z = np.concatenate([np.zeros(15), np.full(10, 0.008), np.zeros(15)])
+    heel = np.stack([x, np.zeros(frames), z], axis=1)
+    toe = heel + [0.15, 0.0, 0.02]  # above the heel: the heel is the lowest point throughout
+    stance = retarget._stances(np.stack([heel, toe], axis=1), fps)
+    assert stance[:15].all() and stance[25:].all()  # planted, and creeping at 5 cm/s still planted
+    assert not stance[16:24].any()  # the swing's steps are 2 cm a frame, into and out of the frame

@@ -1,5 +1,5 @@
 """Which BVH joint each of a character's bodies follows: a MAP.yaml, or a built-in map chosen by the
-skeleton's joint names (GAMES-105's, CMU's BVH conversion's, Mixamo's `mixamorig:`)."""
+skeleton's joint names (GAMES-105's, CMU's BVH conversion's, LAFAN1's, Mixamo's `mixamorig:`)."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ def _humanoid(names: dict[str, str], sides: tuple[str, str]) -> BodyMap:
         for body in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand"):
             bodies[f"{side}_{body}"] = names[body].format(side=spelled)
     turns = Weights(orientation=0.3)
-    return BodyMap(bodies=bodies, weights={"pelvis": turns, "right_foot": turns, "left_foot": turns})
+    return BodyMap(bodies=bodies, weights=dict.fromkeys(("pelvis", "torso", "right_foot", "left_foot"), turns))
 
 
 BUILT_IN = {
@@ -53,6 +53,13 @@ BUILT_IN = {
     "cmu": _humanoid(
         {
             "pelvis": "Hips", "torso": "Spine1", "head": "Neck1", "thigh": "{side}UpLeg", "shin": "{side}Leg",
+            "foot": "{side}Foot", "upper_arm": "{side}Arm", "forearm": "{side}ForeArm", "hand": "{side}Hand",
+        },
+        ("Right", "Left"),
+    ),
+    "lafan1": _humanoid(
+        {
+            "pelvis": "Hips", "torso": "Spine2", "head": "Head", "thigh": "{side}UpLeg", "shin": "{side}Leg",
             "foot": "{side}Foot", "upper_arm": "{side}Arm", "forearm": "{side}ForeArm", "hand": "{side}Hand",
         },
         ("Right", "Left"),

@@ -37,6 +37,8 @@ IK_TOLERANCE = 1e-3  # m: stop when an iteration improves the squared error by l
 MAX_JOINT_SPEED = 3 * np.pi  # rad/s
 GROUND_BAND = 0.03  # m: a frame whose lowest foot is this close to the clip's lowest is in contact
 CONTACT = 0.01  # m: a foot whose lowest point is this close to the ground touches it (for sliding)
+STANCE_BAND = 0.03  # m: a skeleton's foot whose lowest point is this close to its lowest may be in stance
+STANCE_SPEED = 0.5  # m/s over the ground: ... and is, when that point moves slower than this
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,32 @@ def _mapped_parents(model: mujoco.MjModel, ids: list[int]) -> list[int]:
     return out
 
 
+def _below_root(parents: list[int], k: int) -> int:
+    """The mapped body on the path from the root to body `k` that is the root's child (k itself
+    when k's parent is the root)."""
+    while parents[k] > 0:
+        k = parents[k]
+    return k
+
+
+def _mapped_path(positions: np.ndarray, parents: list[int], k: int, top: int) -> float:
+    """The character's length from mapped body `k` up to its ancestor `top`, link by link."""
+    length = 0.0
+    while k != top:
+        length += float(np.linalg.norm(positions[k] - positions[parents[k]]))
+        k = parents[k]
+    return length
+
+
+def _bone_path(positions: np.ndarray, parents: list[int], joint: int, top: int) -> float:
+    """The skeleton's length from `joint` up to its ancestor `top`, bone by bone."""
+    length = 0.0
+    while joint != top:
+        length += float(np.linalg.norm(positions[joint] - positions[parents[joint]]))
+        joint = parents[joint]
+    return length
+
+
 def _descends(parents: list[int], joint: int, ancestor: int) -> bool:
     while joint >= 0:
         joint = parents[joint]
@@ -164,8 +192,15 @@ def retarget(
     if np.linalg.norm(leg) < 1e-9:
         raise UserError(f"{bvh.source}: at rest the skeleton's root is where its feet are: no leg to scale by")
     up = _up_turn(leg)
-    char_leg = char_pos[0, 2] - (char_pos[a, 2] + char_pos[b, 2]) / 2
-    factor = scale if scale is not None else char_leg / np.linalg.norm(leg)
+    hips = [_below_root(parents, foot) for foot in (a, b)]  # the thighs' bodies, where the map has them
+    legs = [foot for foot, hip in zip((a, b), hips) if hip != foot]
+    if len(legs) == 2:  # hip to ankle along the bones: the same in any rest pose (CMU's has its legs apart)
+        skeleton_parents = [j.parent for j in bvh.joints]
+        theirs = sum(_bone_path(rest_pos, skeleton_parents, at[foot], at[hip]) for foot, hip in zip(legs, hips))
+        ours = sum(_mapped_path(char_pos, parents, foot, hip) for foot, hip in zip(legs, hips))
+    else:
+        theirs, ours = float(np.linalg.norm(leg)), float(char_pos[0, 2] - (char_pos[a, 2] + char_pos[b, 2]) / 2)
+    factor = scale if scale is not None else ours / theirs
     theirs, ours = up @ (rest_pos[at[b]] - rest_pos[at[a]]), char_pos[b] - char_pos[a]
     yaw = np.arctan2(ours[1], ours[0]) - np.arctan2(theirs[1], theirs[0])
     world = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ up
@@ -173,21 +208,41 @@ def retarget(
     rotations = world @ rotations
     rest_rot = world @ rest_rot
 
+    # The root's target sits where the character's root sits relative to its own hips, from the
+    # skeleton's hips turning with the skeleton's root: skeletons put their root joint anywhere from
+    # hip height (the humanoid's pelvis) to 10 cm above (CMU's Hips), which the legs cannot reach.
+    anchor = positions[:, at[0]]
+    if len(legs) == 2:
+        mid = (positions[:, at[hips[0]]] + positions[:, at[hips[1]]]) / 2
+        turned = rotations[:, at[0]] @ rest_rot[at[0]].T  # the root's turn since rest
+        anchor = mid + turned @ ((char_pos[0] - (char_pos[hips[0]] + char_pos[hips[1]]) / 2) / factor)
     targets = np.empty((len(positions), len(ids), 3))
-    targets[:, 0] = factor * positions[:, at[0]]
+    targets[:, 0] = factor * anchor
     for k in range(1, len(ids)):
         p = parents[k]
+        if body_map.weight(bodies[p]).orientation > 0:
+            # A body whose turn the map follows (upright in every rest pose: pelvis, torso) carries
+            # its children where the character's own sit on it (hips, shoulders, neck), turning with
+            # its joint: skeletons place those joints differently (CMU's shoulders level with its
+            # Spine1, the humanoid's 24 cm above its torso's origin).
+            turned = rotations[:, at[p]] @ rest_rot[at[p]].T
+            targets[:, k] = targets[:, p] + turned @ (char_pos[k] - char_pos[p])
+            continue
         bone = positions[:, at[k]] - positions[:, at[p]]
         length = np.linalg.norm(char_pos[k] - char_pos[p])
         norms = np.maximum(np.linalg.norm(bone, axis=1, keepdims=True), 1e-12)
         targets[:, k] = targets[:, p] + length * bone / norms
+    rate = fps or bvh.fps
+    clouds = {k: factor * _foot_cloud(bvh, positions, rotations, at[k]) for k in (a, b)}
+    stances = {}
     for k in (a, b):  # planted where the skeleton plants them
         targets[:, k] = factor * positions[:, at[k]]
+        stances[ids[k]] = _stances(clouds[k], rate)
     orientations = rotations[:, at] @ np.swapaxes(rest_rot[at], 1, 2) @ char_rot
 
     start = time.perf_counter()
     try:
-        qpos = _solve(model, bodies, ids, body_map, targets, orientations, fps or bvh.fps)
+        qpos = _solve(model, bodies, ids, body_map, targets, orientations, rate)
     except mink.MinkError as exc:
         raise UserError(f"{bvh.source}: the inverse kinematics failed: {exc}") from None
     if not np.isfinite(qpos).all():
@@ -199,9 +254,10 @@ def retarget(
         mujoco.mj_kinematics(model, data)
         achieved[f] = data.xpos[ids]
     errors = np.linalg.norm(achieved - targets, axis=2)
-    lift, penetration, sliding = _grounded(model, qpos, feet)
+    every = np.ones(len(qpos), dtype=bool)  # a foot the map does not follow: its every frame may be a stance
+    lift, penetration, sliding = _grounded(model, qpos, feet, [stances.get(int(foot), every) for foot in feet])
     qpos[:, 2] += lift
-    source = _source_sliding(bvh, positions, rotations, factor, lift, [at[a], at[b]])
+    source = max(float(_slides(clouds[k], lift, stances[ids[k]]).max(initial=0.0)) for k in (a, b))
     quality = Quality(
         tuple(bodies), errors.mean(axis=0), errors.max(axis=0), penetration, sliding, source, len(qpos), seconds
     )
@@ -258,6 +314,31 @@ def _solve(
     return out
 
 
+def _foot_cloud(bvh: Bvh, positions: np.ndarray, rotations: np.ndarray, foot: int) -> np.ndarray:
+    """The skeleton's points of a foot (frames, points, 3): its joint, the joints below it and their
+    End Sites."""
+    parents = [j.parent for j in bvh.joints]
+    below = [k for k in range(len(parents)) if k == foot or _descends(parents, k, foot)]
+    points = [positions[:, k] for k in below]
+    points += [
+        positions[:, k] + rotations[:, k] @ j.end_site for k in below if (j := bvh.joints[k]).end_site is not None
+    ]
+    return np.stack(points, axis=1)
+
+
+def _stances(cloud: np.ndarray, fps: float) -> np.ndarray:
+    """The frames of a foot's stances, as mocap tools label contacts, from the skeleton's points of
+    the foot (frames, points, 3): its lowest point within STANCE_BAND of the lowest it gets, and
+    moving over the ground slower than STANCE_SPEED into or out of the frame (so a stance keeps its
+    first and last frames, and a swing skimming the floor is no stance)."""
+    frames = np.arange(len(cloud))
+    lowest = cloud[..., 2].argmin(axis=1)
+    now, before = cloud[frames, lowest], cloud[np.maximum(frames - 1, 0), lowest]
+    speed = np.linalg.norm((now - before)[1:, :2], axis=1) * fps
+    slow = np.minimum(np.append(speed, np.inf), np.insert(speed, 0, np.inf)) < STANCE_SPEED
+    return slow & (now[:, 2] - now[:, 2].min() < STANCE_BAND)
+
+
 def _foot_points(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> np.ndarray:
     """Each frame's candidate contact points of each foot (frames, feet, points, 3): its geoms'
     lowest points (a box's corners, a capsule's ends, a sphere's bottom)."""
@@ -274,45 +355,31 @@ def _foot_points(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> n
     return np.array([[np.vstack([p, np.repeat(p[-1:], width - len(p), axis=0)]) for p in row] for row in rows])
 
 
-def _grounded(model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, float, float]:
+def _grounded(
+    model: mujoco.MjModel, qpos: np.ndarray, feet: np.ndarray, stances: list[np.ndarray]
+) -> tuple[np.ndarray, float, float]:
     """Each frame's lift (m) that puts the lowest foot on the ground in contact frames (those whose
     lowest foot is within GROUND_BAND of the clip's lowest), linear across the flights between; then
-    the deepest penetration (m) and the most a foot slides in contact (`_slides`, m)."""
+    the deepest penetration (m) and the most a foot slides in its stances (`_slides`, m)."""
     points = _foot_points(model, qpos, feet)  # (frames, feet, points, 3)
     frames = np.arange(len(qpos))
     low = points[..., 2].min(axis=2)  # (frames, feet)
     floor = low.min(axis=1)
     contact = floor - floor.min() < GROUND_BAND
     lift = np.interp(frames, frames[contact], -floor[contact])
-    slides = np.concatenate([_slides(points[:, k], lift) for k in range(len(feet))])
+    slides = np.concatenate([_slides(points[:, k], lift, stances[k]) for k in range(len(feet))])
     return lift, float(max(0.0, -(low + lift[:, None]).min())), float(slides.max()) if slides.size else 0.0
 
 
-def _slides(points: np.ndarray, lift: np.ndarray) -> np.ndarray:
+def _slides(points: np.ndarray, lift: np.ndarray, stance: np.ndarray) -> np.ndarray:
     """Of one foot's candidate contact points (frames, points, 3), each frame raised by `lift`: how
     far the foot's lowest point of a frame moved over the ground since the frame before (the same
-    point), in the frames where the foot's lowest point is within CONTACT of the ground in both."""
+    point), where both frames are in the foot's stance and its lowest point within CONTACT of the
+    ground."""
     z = points[..., 2] + lift[:, None]
     lowest = z.argmin(axis=1)
     low = z[np.arange(len(z)), lowest]
     frames = np.arange(1, len(points))
     moved = points[frames, lowest[1:], :2] - points[frames - 1, lowest[1:], :2]
-    return np.linalg.norm(moved, axis=1)[(low[1:] < CONTACT) & (low[:-1] < CONTACT)]
-
-
-def _source_sliding(
-    bvh: Bvh, positions: np.ndarray, rotations: np.ndarray, factor: float, lift: np.ndarray, feet: list[int]
-) -> float:
-    """What _grounded measures of the character, of the skeleton's own feet on the same floor: the
-    most a foot slides in contact, its points its joint, the joints below it and their End Sites
-    (turned, scaled by `factor` and lifted as the character)."""
-    parents = [j.parent for j in bvh.joints]
-    slides: list[float] = []
-    for foot in feet:
-        below = [k for k in range(len(parents)) if k == foot or _descends(parents, k, foot)]
-        points = [positions[:, k] for k in below]
-        points += [
-            positions[:, k] + rotations[:, k] @ j.end_site for k in below if (j := bvh.joints[k]).end_site is not None
-        ]
-        slides.extend(_slides(factor * np.stack(points, axis=1), lift))
-    return float(max(slides, default=0.0))
+    touching = (low < CONTACT) & stance
+    return np.linalg.norm(moved, axis=1)[touching[1:] & touching[:-1]]
