@@ -3,18 +3,22 @@
 1. The skeleton's forward kinematics, turned Z-up (its up axis: from its feet to its root at rest)
    and about the vertical so that its rest pose faces as the character's does (the line from its
    right foot to its left onto the character's).
-2. Targets: the root's and the feet's paths (the lowest two mapped bodies at rest) scaled by
-   `scale` (auto: the character's leg length over the skeleton's, so metres and centimetres import
-   alike), so that the feet stand where the skeleton's do; every other mapped body at its
+2. Targets: the hips' and the feet's paths (the feet: the lowest two mapped bodies at rest; the
+   hips: the bodies below the root on their way) scaled by `scale` (auto: the character's leg
+   length over the skeleton's, hip to ankle along the bones, so metres, centimetres and legs apart
+   at rest import alike), so that the feet stand where the skeleton's do. The root sits on the
+   hips as the character's does, turning with the skeleton's root. The children of a body with an
+   orientation weight (pelvis, torso in the built-in maps: upright in every rest pose) sit where
+   the character's own sit on it, turning with its joint; every other mapped body sits at its
    character's own distance from its mapped parent, in the direction the skeleton gives
    (skeletons' proportions differ: GAMES-105's shoulders sit 8 cm lower on its spine than the
-   humanoid's). A body with an orientation weight follows its joint's turn from the skeleton's
-   rest pose.
+   humanoid's, CMU's Hips 10 cm above its hip joints). A body with an orientation weight follows
+   its joint's turn from the skeleton's rest pose.
 3. Each frame's differential IK (mink: a frame task per mapped body, a small posture task for the
    turns no target fixes, a velocity limit of 3 pi rad/s), warm-started from the frame before.
 4. The character lowered or raised so that in every contact frame (its lowest foot within
    GROUND_BAND of the clip's lowest) the lowest foot touches the ground, the lift linear across the
-   frames between (a run's flights).
+   frames between (a run's flights). Sliding is measured in the skeleton's stances (`_stances`).
 """
 
 from __future__ import annotations
