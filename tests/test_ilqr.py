@@ -79,9 +79,13 @@ def test_on_the_pendulum_the_cost_never_rises_and_the_trajectory_balances_to_its
 
 
 def test_the_regularization_rises_after_every_rejected_step_and_the_cost_never_does(tmp_path):
-    """The double pendulum from a fall: its line searches fail near the optimum, and each failure
-    raises mu by Tassa's schedule (the linearization stands, so the next row searches again)."""
-    _, rows = _run(tmp_path, "double", task="InvertedDoublePendulum-v5", policy={"type": "time_varying", "steps": 40})
+    """The double pendulum from a fall, a step accepted only when it achieves half the reduction the
+    backward pass predicts: its line searches fail where the dynamics bend (whether they fail at the
+    default, any reduction, depends on the machine's floating point), and each failure raises mu by
+    Tassa's schedule (the linearization stands, so the next row searches again)."""
+    params = {**SWEEP["params"], "min_reduction_ratio": 0.5}
+    policy = {"type": "time_varying", "steps": 40}
+    _, rows = _run(tmp_path, "double", task="InvertedDoublePendulum-v5", policy=policy, params=params)
     rejected = [i for i, row in enumerate(rows) if row["step"] == 0.0]
     assert rejected, [row["step"] for row in rows]
     for i in rejected:

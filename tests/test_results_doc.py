@@ -17,5 +17,6 @@ def test_a_run_replaces_the_sections_it_makes_and_keeps_the_others_in_their_orde
 def test_every_section_of_results_md_says_what_made_it():
     found = sections.read((ROOT / "docs" / "results.md").read_text())
     assert {"learning-Swimmer-v5", "learning-Hopper-v5", "ars-reference-Hopper-v5", "search"} <= set(found)
+    assert "ppo-reference-Hopper-v5" in found
     for key, text in found.items():
         assert text.lstrip().startswith("#") and "Made by" in text, key

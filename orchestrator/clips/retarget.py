@@ -114,6 +114,27 @@ def _mapped_parents(model: mujoco.MjModel, ids: list[int]) -> list[int]:
     return out
 
 
+def _leg_ratio(
+    bvh: Bvh,
+    rest_pos: np.ndarray,
+    char_pos: np.ndarray,
+    parents: list[int],
+    at: list[int],
+    feet: tuple[int, int],
+    hips: list[int],
+) -> float:
+    """The character's leg length over the skeleton's: hip to ankle along the bones, the same in any
+    rest pose (CMU's has its legs apart); where the map has no hips, the root's height above the
+    feet at rest."""
+    if all(hip != foot for foot, hip in zip(feet, hips)):
+        skeleton_parents = [j.parent for j in bvh.joints]
+        theirs = sum(_bone_path(rest_pos, skeleton_parents, at[foot], at[hip]) for foot, hip in zip(feet, hips))
+        return sum(_mapped_path(char_pos, parents, foot, hip) for foot, hip in zip(feet, hips)) / theirs
+    a, b = feet
+    leg = rest_pos[at[0]] - (rest_pos[at[a]] + rest_pos[at[b]]) / 2
+    return float((char_pos[0, 2] - (char_pos[a, 2] + char_pos[b, 2]) / 2) / np.linalg.norm(leg))
+
+
 def _below_root(parents: list[int], k: int) -> int:
     """The mapped body on the path from the root to body `k` that is the root's child (k itself
     when k's parent is the root)."""
@@ -198,13 +219,7 @@ def retarget(
     up = _up_turn(leg)
     hips = [_below_root(parents, foot) for foot in (a, b)]  # the thighs' bodies, where the map has them
     legs = [foot for foot, hip in zip((a, b), hips) if hip != foot]
-    if len(legs) == 2:  # hip to ankle along the bones: the same in any rest pose (CMU's has its legs apart)
-        skeleton_parents = [j.parent for j in bvh.joints]
-        theirs = sum(_bone_path(rest_pos, skeleton_parents, at[foot], at[hip]) for foot, hip in zip(legs, hips))
-        ours = sum(_mapped_path(char_pos, parents, foot, hip) for foot, hip in zip(legs, hips))
-    else:
-        theirs, ours = float(np.linalg.norm(leg)), float(char_pos[0, 2] - (char_pos[a, 2] + char_pos[b, 2]) / 2)
-    factor = scale if scale is not None else ours / theirs
+    factor = scale if scale is not None else _leg_ratio(bvh, rest_pos, char_pos, parents, at, (a, b), hips)
     theirs, ours = up @ (rest_pos[at[b]] - rest_pos[at[a]]), char_pos[b] - char_pos[a]
     yaw = np.arctan2(ours[1], ours[0]) - np.arctan2(theirs[1], theirs[0])
     world = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ up
@@ -212,36 +227,12 @@ def retarget(
     rotations = world @ rotations
     rest_rot = world @ rest_rot
 
-    # The root's target sits where the character's root sits relative to its own hips, from the
-    # skeleton's hips turning with the skeleton's root: skeletons put their root joint anywhere from
-    # hip height (the humanoid's pelvis) to 10 cm above (CMU's Hips), which the legs cannot reach.
-    anchor = positions[:, at[0]]
-    if len(legs) == 2:
-        mid = (positions[:, at[hips[0]]] + positions[:, at[hips[1]]]) / 2
-        turned = rotations[:, at[0]] @ rest_rot[at[0]].T  # the root's turn since rest
-        anchor = mid + turned @ ((char_pos[0] - (char_pos[hips[0]] + char_pos[hips[1]]) / 2) / factor)
-    targets = np.empty((len(positions), len(ids), 3))
-    targets[:, 0] = factor * anchor
-    for k in range(1, len(ids)):
-        p = parents[k]
-        if body_map.weight(bodies[p]).orientation > 0:
-            # A body whose turn the map follows (upright in every rest pose: pelvis, torso) carries
-            # its children where the character's own sit on it (hips, shoulders, neck), turning with
-            # its joint: skeletons place those joints differently (CMU's shoulders level with its
-            # Spine1, the humanoid's 24 cm above its torso's origin).
-            turned = rotations[:, at[p]] @ rest_rot[at[p]].T
-            targets[:, k] = targets[:, p] + turned @ (char_pos[k] - char_pos[p])
-            continue
-        bone = positions[:, at[k]] - positions[:, at[p]]
-        length = np.linalg.norm(char_pos[k] - char_pos[p])
-        norms = np.maximum(np.linalg.norm(bone, axis=1, keepdims=True), 1e-12)
-        targets[:, k] = targets[:, p] + length * bone / norms
+    targets = _targets(positions, rotations, rest_rot, char_pos, factor, at, parents, bodies, body_map, hips, legs)
     rate = fps or bvh.fps
     clouds = {k: factor * _foot_cloud(bvh, positions, rotations, at[k]) for k in (a, b)}
-    stances = {}
+    stances = {ids[k]: _stances(clouds[k], rate) for k in (a, b)}
     for k in (a, b):  # planted where the skeleton plants them
         targets[:, k] = factor * positions[:, at[k]]
-        stances[ids[k]] = _stances(clouds[k], rate)
     orientations = rotations[:, at] @ np.swapaxes(rest_rot[at], 1, 2) @ char_rot
 
     start = time.perf_counter()
@@ -268,6 +259,48 @@ def retarget(
     skeleton = factor * positions
     skeleton[..., 2] += lift[:, None]
     return Retargeted(qpos, fps or bvh.fps, skeleton, quality)
+
+
+def _targets(
+    positions: np.ndarray,
+    rotations: np.ndarray,
+    rest_rot: np.ndarray,
+    char_pos: np.ndarray,
+    factor: float,
+    at: list[int],
+    parents: list[int],
+    bodies: list[str],
+    body_map: BodyMap,
+    hips: list[int],
+    legs: list[int],
+) -> np.ndarray:
+    """Each frame's target of each mapped body (frames, bodies, 3), from the skeleton's turned
+    positions and rotations, parents before children."""
+    # The root's target sits where the character's root sits relative to its own hips, from the
+    # skeleton's hips turning with the skeleton's root: skeletons put their root joint anywhere from
+    # hip height (the humanoid's pelvis) to 10 cm above (CMU's Hips), which the legs cannot reach.
+    anchor = positions[:, at[0]]
+    if len(legs) == 2:
+        mid = (positions[:, at[hips[0]]] + positions[:, at[hips[1]]]) / 2
+        turned = rotations[:, at[0]] @ rest_rot[at[0]].T  # the root's turn since rest
+        anchor = mid + turned @ ((char_pos[0] - (char_pos[hips[0]] + char_pos[hips[1]]) / 2) / factor)
+    targets = np.empty((len(positions), len(bodies), 3))
+    targets[:, 0] = factor * anchor
+    for k in range(1, len(bodies)):
+        p = parents[k]
+        if body_map.weight(bodies[p]).orientation > 0:
+            # A body whose turn the map follows (upright in every rest pose: pelvis, torso) carries
+            # its children where the character's own sit on it (hips, shoulders, neck), turning with
+            # its joint: skeletons place those joints differently (CMU's shoulders level with its
+            # Spine1, the humanoid's 24 cm above its torso's origin).
+            turned = rotations[:, at[p]] @ rest_rot[at[p]].T
+            targets[:, k] = targets[:, p] + turned @ (char_pos[k] - char_pos[p])
+            continue
+        bone = positions[:, at[k]] - positions[:, at[p]]
+        length = np.linalg.norm(char_pos[k] - char_pos[p])
+        norms = np.maximum(np.linalg.norm(bone, axis=1, keepdims=True), 1e-12)
+        targets[:, k] = targets[:, p] + length * bone / norms
+    return targets
 
 
 def _solve(
