@@ -76,6 +76,15 @@ def _cell(value: int | None, ran: int) -> str:
     return f"{value:,}" if value is not None else f"not within {ran:,}"
 
 
+def _saved(figure, axes, picture: Path) -> Path:
+    """The plot, with its legend, written to `picture`."""
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(picture, dpi=100)
+    plt.close(figure)
+    return picture
+
+
 def reference_section(curves: dict, path: Path, out: Path) -> list[str]:
     """ARS and its authors' code on the same seeds: episodes until the evaluation reached the
     threshold, and the evaluated return against training episodes."""
@@ -110,11 +119,7 @@ def reference_section(curves: dict, path: Path, out: Path) -> list[str]:
     axes.set_xlabel("training episodes")
     axes.set_ylabel("evaluated return")
     axes.set_title(f"ARS on {task}: choreograph and the authors' code, seeds {seeds[0]}-{seeds[-1]}")
-    axes.legend()
-    picture = out.with_name(f"results-ars-reference-{task.lower()}.png")
-    figure.tight_layout()
-    figure.savefig(picture, dpi=100)
-    plt.close(figure)
+    picture = _saved(figure, axes, out.with_name(f"results-ars-reference-{task.lower()}.png"))
     return [*lines, "", f"![ARS and its authors' code on {task}]({picture.name})", ""]
 
 
@@ -164,11 +169,7 @@ def ppo_reference_section(curves: dict, path: Path, out: Path) -> list[str]:
     axes.set_xlabel("env steps")
     axes.set_ylabel("return of the training episodes (mean per batch)")
     axes.set_title(f"PPO on {task}: choreograph and CleanRL, seeds {seeds[0]}-{seeds[-1]}")
-    axes.legend()
-    picture = out.with_name(f"results-ppo-reference-{task.lower()}.png")
-    figure.tight_layout()
-    figure.savefig(picture, dpi=100)
-    plt.close(figure)
+    picture = _saved(figure, axes, out.with_name(f"results-ppo-reference-{task.lower()}.png"))
     return [*lines, "", f"![PPO and CleanRL's on {task}]({picture.name})", ""]
 
 
@@ -232,11 +233,7 @@ def learning_section(task: str, runs: list[dict], command: str, out: Path) -> li
     axes.set_xlabel("training episodes")
     axes.set_ylabel("evaluated return")
     axes.set_title(f"{task}, linear policies, seeds {', '.join(map(str, seeds))}")
-    axes.legend()
-    picture = out.with_name(f"results-{task.lower()}.png")
-    figure.tight_layout()
-    figure.savefig(picture, dpi=100)
-    plt.close(figure)
+    picture = _saved(figure, axes, out.with_name(f"results-{task.lower()}.png"))
     return [*lines, f"![evaluated return against training episodes on {task}]({picture.name})", ""]
 
 

@@ -128,8 +128,8 @@ def _leg_ratio(
     feet at rest."""
     if all(hip != foot for foot, hip in zip(feet, hips)):
         skeleton_parents = [j.parent for j in bvh.joints]
-        theirs = sum(_bone_path(rest_pos, skeleton_parents, at[foot], at[hip]) for foot, hip in zip(feet, hips))
-        return sum(_mapped_path(char_pos, parents, foot, hip) for foot, hip in zip(feet, hips)) / theirs
+        theirs = sum(_chain_length(rest_pos, skeleton_parents, at[foot], at[hip]) for foot, hip in zip(feet, hips))
+        return sum(_chain_length(char_pos, parents, foot, hip) for foot, hip in zip(feet, hips)) / theirs
     a, b = feet
     leg = rest_pos[at[0]] - (rest_pos[at[a]] + rest_pos[at[b]]) / 2
     return float((char_pos[0, 2] - (char_pos[a, 2] + char_pos[b, 2]) / 2) / np.linalg.norm(leg))
@@ -143,21 +143,13 @@ def _below_root(parents: list[int], k: int) -> int:
     return k
 
 
-def _mapped_path(positions: np.ndarray, parents: list[int], k: int, top: int) -> float:
-    """The character's length from mapped body `k` up to its ancestor `top`, link by link."""
+def _chain_length(positions: np.ndarray, parents: list[int], k: int, top: int) -> float:
+    """The length from point `k` up to its ancestor `top`, link by link (`parents`: each point's
+    parent; the character's mapped bodies or the skeleton's joints)."""
     length = 0.0
     while k != top:
         length += float(np.linalg.norm(positions[k] - positions[parents[k]]))
         k = parents[k]
-    return length
-
-
-def _bone_path(positions: np.ndarray, parents: list[int], joint: int, top: int) -> float:
-    """The skeleton's length from `joint` up to its ancestor `top`, bone by bone."""
-    length = 0.0
-    while joint != top:
-        length += float(np.linalg.norm(positions[joint] - positions[parents[joint]]))
-        joint = parents[joint]
     return length
 
 
