@@ -5,7 +5,8 @@ often a feedback policy survives pushed starts, PPO's progress, and the pictures
 
 Numbers that training does not log are computed here with the workers' own code: the zero-offset
 baseline of a samcon trial, and a feedback policy's episodes on seeds it was not trained on.
-Needs matplotlib (`pip install 'choreograph[docs]'`).
+The document is made of sections (docs/sections.py), one per table: a run of the script remakes the
+sections its runs make and keeps the others. Needs matplotlib (`pip install 'choreograph[docs]'`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algorithms.mpc import MpcParams  # noqa: E402
+from docs import sections  # noqa: E402
 from docs.results import read_run  # noqa: E402
 from orchestrator import motion  # noqa: E402
 from orchestrator.replay import trial_config  # noqa: E402
@@ -44,42 +46,60 @@ HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's gen
 MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)
 
 
+HEADER = [
+    "# Tracking motion clips",
+    "",
+    "Made by `docs/tracking_results.py` (do not edit by hand) from run directories of `choreograph run",
+    "experiments/<name>.yaml` with the sweep files named below, recorded with the tracking reward as DeepMimic's",
+    "`CalcRewardImitate` computes it. Each section says the command and the runs it was made from.",
+    "",
+]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("tracking.md"))
     args = parser.parse_args()
     runs = [read_run(run_dir) for run_dir in args.runs]
-    lines = [
-        "# Tracking motion clips",
-        "",
-        "Made by `python docs/tracking_results.py " + " ".join(str(p) for p in args.runs) + "` (do not edit by hand),",
-        "from run directories of `choreograph run experiments/<name>.yaml` with the sweep files named below,",
-        "recorded with the tracking reward as DeepMimic's `CalcRewardImitate` computes it.",
-        "",
-    ]
-    args.out.write_text("\n".join(lines + sections(runs, args.out.parent)))
-    print(f"wrote {args.out}")
+    made = {key: "\n".join(lines) + "\n" for key, lines in made_sections(runs, args.out.parent).items()}
+    old = args.out.read_text() if args.out.exists() else ""
+    args.out.write_text(sections.merged("\n".join(HEADER) + "\n", old, made))
+    kept = [key for key in sections.read(old) if key not in made]
+    print(f"wrote {args.out}: made {', '.join(made) or 'none'}; kept {', '.join(kept) or 'none'}")
 
 
-def sections(runs: list[dict], out: Path) -> list[str]:
-    lines = []
-    samcon = [r for r in runs if r["algorithm"] == "samcon"]
-    mpc = [r for r in runs if r["algorithm"] == "mpc"]
-    feedback = [r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"]
-    ppo = [r for r in runs if r["algorithm"] == "ppo"]
-    dagger = [r for r in runs if r["algorithm"] == "dagger"]
-    if samcon:
-        lines += _samcon(samcon)
-    if mpc:
-        lines += _mpc(mpc)
-    if feedback:
-        lines += _feedback(feedback)
-    if dagger:
-        lines += _dagger(dagger)
-    for run in ppo:
-        lines += _ppo(run, out)
-    return lines + _pictures(runs, out)
+def made_sections(runs: list[dict], out: Path) -> dict[str, list[str]]:
+    """The sections these runs make, by key, each saying the command that made it. Clips imported from
+    BVH have their own section, so that re-importing them remakes their rows alone."""
+    imported = [r for r in runs if r["algorithm"] in ("samcon", "mpc") and _imported(r)]
+    bundled = [r for r in runs if r not in imported]
+    groups = {
+        "samcon": ([r for r in bundled if r["algorithm"] == "samcon"], _samcon),
+        "mpc": ([r for r in bundled if r["algorithm"] == "mpc"], _mpc),
+        "imported": (imported, _imported_clips),
+        "feedback": ([r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"], _feedback),
+        "dagger": ([r for r in runs if r["algorithm"] == "dagger"], _dagger),
+    }
+    made = {key: _made_by(runs, make(runs)) for key, (runs, make) in groups.items() if runs}
+    for run in runs:
+        if run["algorithm"] == "ppo":
+            made[f"ppo-{run['task']['imitate']}"] = _made_by([run], _ppo(run, out))
+    pictured = [run for run in runs if _pictures([run], out)]
+    if pictured:
+        made["pictures"] = _made_by(pictured, _pictures(pictured, out))
+    return made
+
+
+def _made_by(runs: list[dict], lines: list[str]) -> list[str]:
+    """A section's lines with the command that made it under its heading."""
+    command = "python docs/tracking_results.py " + " ".join(str(run["dir"]) for run in runs)
+    return [*lines[:2], f"Made by `{command}`.", "", *lines[2:]]
+
+
+def _imported(run: dict) -> bool:
+    """Whether the run tracks clip files rather than bundled clips."""
+    return any(_trial(run, folder)[2].clip not in motion.NAMED for folder in (run["dir"] / "trials").iterdir())
 
 
 def _pictures(runs: list[dict], out: Path) -> list[str]:
@@ -121,7 +141,7 @@ def _run(job: wire.Job) -> list:
 
 
 def _samcon(runs: list[dict]) -> list[str]:
-    lines = [
+    return [
         "## samcon: open-loop control reconstructed from the clip's start",
         "",
         "Tracking errors are means over the sequence's control steps (30 per second), after each step:",
@@ -135,6 +155,12 @@ def _samcon(runs: list[dict]) -> list[str]:
         "step a fall took from a window. Wall time on this machine's 2 cores, coordinator and 2 local",
         "workers.",
         "",
+        *_samcon_table(runs),
+    ]
+
+
+def _samcon_table(runs: list[dict]) -> list[str]:
+    lines = [
         "| clip | sweep file | steps (s) | samples x windows | root (m) | body (m) | body rotation (rad) "
         "| joint angle (rad) | end effector (m) | cost "
         "| zero offsets: root, body, body rotation, joint angle, end effector, cost | wall time |",
@@ -163,7 +189,7 @@ def _samcon(runs: list[dict]) -> list[str]:
 
 
 def _mpc(runs: list[dict]) -> list[str]:
-    lines = [
+    return [
         "## mpc: model-predictive control from the clip's start",
         "",
         "The executed steps' tracking errors, means over the steps (30 per second) as in samcon's table;",
@@ -175,6 +201,12 @@ def _mpc(runs: list[dict]) -> list[str]:
         "sigma (rad) at each step, or at knots over the horizon), or the ilqr planner's line search",
         "step sizes (besides 0) after one linearization per step of the horizon.",
         "",
+        *_mpc_table(runs),
+    ]
+
+
+def _mpc_table(runs: list[dict]) -> list[str]:
+    lines = [
         "| clip | sweep file | planner | samples x horizon | noise | steps (s) | ended | root (m) | body (m) "
         "| body rotation (rad) | joint angle (rad) | end effector (m) | success | cost per step | wall time "
         "| core-s per simulated s |",
@@ -205,6 +237,21 @@ def _mpc(runs: list[dict]) -> list[str]:
                 f"| {1.0 - tracking[:, -1].mean():.0%} | {cost:.3f} | {wall:.0f} s | {compute} |"
             )
     return [*lines, ""]
+
+
+def _imported_clips(runs: list[dict]) -> list[str]:
+    lines = [
+        "## Clips imported from BVH",
+        "",
+        "Clips that `choreograph clip import` made from BVH files (docs/import.md; each sweep file's comment",
+        "gives the commands), tracked over their length with the columns of samcon's and mpc's tables above.",
+        "",
+    ]
+    for algorithm, table in (("samcon", _samcon_table), ("mpc", _mpc_table)):
+        chosen = [run for run in runs if run["algorithm"] == algorithm]
+        if chosen:
+            lines += [f"### {algorithm}", "", *table(chosen)]
+    return lines
 
 
 def _survival(task: ImitateSpec, policy, params: np.ndarray) -> str:

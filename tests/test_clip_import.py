@@ -159,6 +159,10 @@ def test_each_games105_clip_imports_close_to_its_skeleton_with_its_feet_on_the_f
     clip, printed = imported(tmp_path, GAMES105 / f"{name}.bvh")
     np.testing.assert_allclose(body_positions(clip)[:, 0], done.qpos[:, :3], atol=1e-9)  # the pelvis, written
     assert f"{len(motion.motion)} frames at {motion.fps:g} fps" in printed
+    committed = ROOT / "experiments" / "clips" / f"games105_{name}.txt"
+    if committed.exists():  # the clips the sweep files track are what the importer makes today
+        frames = [np.array(json.loads(path.read_text())["Frames"]) for path in (clip, committed)]
+        np.testing.assert_allclose(*frames, atol=1e-6)
 
 
 def variant(motion: bvh.Bvh, scale: float = 1.0, turn: np.ndarray | None = None) -> bvh.Bvh:

@@ -1,4 +1,4 @@
-"""docs/results.md is made of sections that docs/results.py remakes one input at a time."""
+"""docs/results.md and docs/tracking.md are made of sections that their scripts remake one input at a time."""
 
 from __future__ import annotations
 
@@ -20,3 +20,11 @@ def test_every_section_of_results_md_says_what_made_it():
     assert "ppo-reference-Hopper-v5" in found
     for key, text in found.items():
         assert text.lstrip().startswith("#") and "Made by" in text, key
+
+
+def test_every_section_of_tracking_md_says_what_made_it_and_imported_clips_have_their_own():
+    found = sections.read((ROOT / "docs" / "tracking.md").read_text())
+    assert list(found) == ["samcon", "mpc", "imported", "feedback", "dagger", "ppo-walk", "pictures"]
+    for key, text in found.items():
+        assert text.lstrip().startswith("#") and "Made by" in text, key
+        assert ("games105_" in text) == (key == "imported"), key
