@@ -26,8 +26,9 @@ reference's PD targets alone, at its end).
 
 The `ilqr` planner instead takes one iLQR iteration per control step (algorithms/common/lq.py), on
 iLQR's quadratic cost of the residuals from the task's target (`position_cost`, `velocity_cost`,
-`action_cost`; the target is a tracking task's reference state, another task's model at rest in
-its reference configuration: a reward has no derivatives to plan with), warm-started from the
+`action_cost`, and on a tracking task `root_position_cost` on the root's translation, which a jump's
+flight leaves to drift; the target is a tracking task's reference state, another task's model at
+rest in its reference configuration: a reward has no derivatives to plan with), warm-started from the
 shifted plan. It holds the plan and the trajectory it leads
 to from s_k, so each control step is two of the trial's iterations: the linearization (one
 `linearize` request per step of the horizon after a_k), whose backward pass gives gains, then the
@@ -97,6 +98,11 @@ class MpcParams(BaseModel):
     temperature: float = Field(0.1, gt=0, description="mppi: the weights' lambda, in units of cost")
     elites: int = Field(8, ge=1, description="cem: the lowest-cost samples averaged")
     position_cost: float = Field(1.0, ge=0, description="ilqr: Q's diagonal on the position tangent")
+    root_position_cost: float = Field(
+        1.0,
+        ge=0,
+        description="ilqr, tracking: Q's diagonal on the root's translation (metres), in place of position_cost",
+    )
     velocity_cost: float = Field(0.003, ge=0, description="ilqr: Q's diagonal on the velocities and activations")
     action_cost: float = Field(0.01, gt=0, description="ilqr: R's diagonal on the actions")
     line_search: int = Field(8, ge=1, le=64, description="ilqr: step sizes tried besides 0, 1 down to 1e-3")
@@ -279,6 +285,8 @@ class IlqrMpc(_Receding):
     def __init__(self, params: MpcParams, shape: TrialShape):
         super().__init__(params, shape)
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
+        if shape.tracked:  # the character's free joint: its translation leads the position tangent
+            self.q[:3] = params.root_position_cost
         self.alphas = step_sizes(params.line_search, plan_itself=True)
         self.mu = Regularization()  # iLQG's schedule
         self.plan: _Plan | None = None

@@ -231,3 +231,33 @@ def test_bad_mpc_params_exit_2_naming_the_key(tmp_path):
     ):
         result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "x"))
         assert result.returncode == 2 and expected in " ".join(result.stdout.split()), result.stdout
+
+
+def test_the_ilqr_planner_weighs_a_tracked_roots_translation_by_root_position_cost():
+    """A plan off its target by 0.1 m in the root's translation alone, and one off by 0.1 in the
+    next position coordinate, on a free joint and a hinge: the first costs root_position_cost, on a
+    tracking task; elsewhere the root is a position like the others."""
+    from algorithms.mpc import IlqrMpc, _Plan
+
+    def cost(tracked: bool, coordinate: int) -> float:
+        shape = TrialShape(
+            10,
+            1,
+            OpenLoopPolicy(steps=4),
+            4,
+            0,
+            None,
+            None,
+            None,
+            frame_dt=0.5,
+            state=StateSize(8, 7, 0),
+            tracked=tracked,
+        )
+        mpc = IlqrMpc(MpcParams(planner="ilqr", horizon=1.0, root_position_cost=10.0, position_cost=2.0), shape)
+        residuals = np.zeros((4, 14))
+        residuals[:, coordinate] = 0.1
+        return mpc._cost(_Plan(np.zeros((4, 1)), np.zeros((4, 15)), residuals, np.zeros((3, 1))))
+
+    np.testing.assert_allclose(cost(True, 0), 0.5 * 10.0 * 0.01 * 3, rtol=1e-12)  # 2 running steps and the last state
+    np.testing.assert_allclose(cost(True, 3), 0.5 * 2.0 * 0.01 * 3, rtol=1e-12)
+    np.testing.assert_allclose(cost(False, 0), cost(True, 3), rtol=1e-12)

@@ -28,3 +28,34 @@ def test_every_section_of_tracking_md_says_what_made_it_and_imported_clips_have_
     for key, text in found.items():
         assert text.lstrip().startswith("#") and "Made by" in text, key
         assert ("games105_" in text) == (key == "imported"), key
+
+
+def test_a_remade_section_keeps_the_rows_and_pictures_of_the_sweeps_it_does_not_remake():
+    from docs.tracking_results import with_kept_rows
+
+    def section(runs: str, rows: list[str], pictures: list[str]) -> str:
+        table = ["| clip | sweep file | root (m) |", "|---|---|---|", *rows]
+        return "\n".join(
+            ["## mpc", "", f"Made by `python docs/tracking_results.py {runs}`.", "", *table, "", *pictures]
+        )
+
+    def row(clip: str, sweep: str, error: str) -> str:
+        return f"| {clip} | `experiments/{sweep}.yaml` | {error} |"
+
+    old = section(
+        "runs/a runs/b",
+        [row("walk", "a", "0.1"), row("run", "b", "0.2"), row("jump", "b", "0.3"), row("cartwheel", "a", "0.4")],
+        ["![a](a.png)"],
+    )
+    new = section("runs/b runs/c", [row("run", "b", "0.5"), row("spinkick", "c", "0.6")], ["![c](c.png)"])
+    merged = with_kept_rows(old, new, {"b", "c"})
+    assert "Made by `python docs/tracking_results.py runs/a runs/b runs/c`." in merged
+    table = [line for line in merged.split("\n") if line.startswith("| ") and "sweep file" not in line]
+    assert table == [
+        row("walk", "a", "0.1"),
+        row("run", "b", "0.5"),
+        row("cartwheel", "a", "0.4"),
+        row("spinkick", "c", "0.6"),
+    ]
+    assert merged.index("![c](c.png)") < merged.index("![a](a.png)")
+    assert with_kept_rows("", new, {"b", "c"}) == new
