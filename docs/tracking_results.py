@@ -5,8 +5,9 @@ often a feedback policy survives pushed starts, PPO's progress, and the pictures
 
 Numbers that training does not log are computed here with the workers' own code: the zero-offset
 baseline of a samcon trial, and a feedback policy's episodes on seeds it was not trained on.
-The document is made of sections (docs/sections.py), one per table: a run of the script remakes the
-sections its runs make and keeps the others. Needs matplotlib (`pip install 'choreograph[docs]'`).
+The document is made of sections (docs/sections.py): a run of the script remakes the rows of its
+runs' sweep files and keeps the other sections and rows (`with_kept_rows`). Needs matplotlib
+(`pip install 'choreograph[docs]'`).
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def made_sections(runs: list[dict], out: Path) -> dict[str, list[str]]:
         "feedback": ([r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"], _feedback),
         "dagger": ([r for r in runs if r["algorithm"] == "dagger"], _dagger),
     }
-    made = {key: _made_by(runs, make(runs)) for key, (runs, make) in groups.items() if runs}
+    made = {key: _made_by(chosen, make(chosen)) for key, (chosen, make) in groups.items() if chosen}
     for run in runs:
         if run["algorithm"] == "ppo":
             made[f"ppo-{run['task']['imitate']}"] = _made_by([run], _ppo(run, out))
