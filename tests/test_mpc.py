@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from algorithms.common.interface import TrialShape
-from algorithms.mpc import Mpc, MpcParams
+from algorithms.mpc import IlqrMpc, Mpc, MpcParams, _Plan
 from orchestrator import sweep
 from orchestrator.motion import ImitateConfig, resolve
 from tests.conftest import ROOT, read_metrics, run_cli
@@ -234,10 +234,9 @@ def test_bad_mpc_params_exit_2_naming_the_key(tmp_path):
 
 
 def test_the_ilqr_planner_weighs_a_tracked_roots_translation_by_root_position_cost():
-    """A plan off its target by 0.1 m in the root's translation alone, and one off by 0.1 in the
-    next position coordinate, on a free joint and a hinge: the first costs root_position_cost, on a
-    tracking task; elsewhere the root is a position like the others."""
-    from algorithms.mpc import IlqrMpc, _Plan
+    """A plan off its target by 0.1 m in the root's translation alone costs root_position_cost on
+    a tracking task (a free joint and a hinge), one off by 0.1 rad in the root's rotation
+    position_cost; on another task the translation is a position like the others."""
 
     def cost(tracked: bool, coordinate: int) -> float:
         shape = TrialShape(
