@@ -6,7 +6,7 @@ often a feedback policy survives pushed starts, PPO's progress, and the pictures
 Numbers that training does not log are computed here with the workers' own code: the zero-offset
 baseline of a samcon trial, and a feedback policy's episodes on seeds it was not trained on.
 The document is made of sections (docs/sections.py): a run of the script remakes the rows of its
-runs' sweep files and keeps the other sections and rows (`with_kept_rows`). Needs matplotlib
+runs' sweep files and keeps the other sections and rows (`sections.with_kept_rows`). Needs matplotlib
 (`pip install 'choreograph[docs]'`).
 """
 
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -68,7 +67,7 @@ def main() -> None:
     before, remade = sections.read(old), {run["sweep"]["name"] for run in runs}
     made = {}
     for key, lines in made_sections(runs, args.out.parent).items():
-        made[key] = with_kept_rows(before.get(key, ""), "\n".join(lines) + "\n", remade)
+        made[key] = sections.with_kept_rows(before.get(key, ""), "\n".join(lines) + "\n", remade)
     args.out.write_text(sections.merged("\n".join(HEADER) + "\n", old, made))
     kept = [key for key in sections.read(old) if key not in made]
     print(f"wrote {args.out}: made {', '.join(made) or 'none'}; kept {', '.join(kept) or 'none'}")
@@ -94,59 +93,6 @@ def made_sections(runs: list[dict], out: Path) -> dict[str, list[str]]:
     if pictured:
         made["pictures"] = _made_by(pictured, _pictures(pictured, out))
     return made
-
-
-def with_kept_rows(old: str, new: str, remade: set[str]) -> str:
-    """A section's new text with the rows of its old tables from sweep files not `remade` (a row names
-    its sweep file), in their places, the old pictures it lacks, and all their runs in its command:
-    one sweep's rows are remade without the others' runs."""
-    lines, old_lines = new.split("\n"), old.split("\n")
-    for header in [line for line in lines if _table_rows(lines, line)]:
-        rows, old_rows = _table_rows(lines, header), _table_rows(old_lines, header) or []
-        merged, placed = [], set()
-        for row in old_rows:
-            sweep = _sweep(row)
-            if sweep is None:  # a table not by sweep file (PPO's): the new one stands
-                continue
-            if sweep not in remade:
-                merged.append(row)
-            elif sweep not in placed:
-                placed.add(sweep)
-                merged += [r for r in rows if _sweep(r) == sweep]
-        merged += [r for r in rows if _sweep(r) not in placed]
-        start = lines.index(header) + 2
-        lines[start : start + len(rows)] = merged
-    pictures = [i for i, line in enumerate(lines) if line.startswith("![")]
-    lacking = [line for line in old_lines if line.startswith("![") and line not in lines]
-    if pictures and lacking:
-        lines[pictures[-1] + 1 : pictures[-1] + 1] = [part for line in lacking for part in ("", line)]
-    commands = [_COMMAND.search(text) for text in (old, new)]
-    runs = dict.fromkeys(run for found in commands if found for run in found.group(1).split())
-    text = "\n".join(lines)
-    return _COMMAND.sub(lambda _: f"Made by `python docs/tracking_results.py {' '.join(runs)}`.", text, count=1)
-
-
-_COMMAND = re.compile(r"Made by `python docs/tracking_results\.py ([^`]*)`\.")
-_SWEEP_CELL = re.compile(r"^\| (?:[^|]*\| )?`experiments/([^`]+)\.yaml` \|")
-
-
-def _table_rows(lines: list[str], header: str) -> list[str] | None:
-    """The rows of the table under `header` (a line of `lines`), None when it heads no table."""
-    at = lines.index(header) if header in lines else -1
-    if at < 0 or not header.startswith("| ") or not lines[at + 1 : at + 2] or not lines[at + 1].startswith("|---"):
-        return None
-    rows = []
-    for line in lines[at + 2 :]:
-        if not line.startswith("| "):
-            break
-        rows.append(line)
-    return rows
-
-
-def _sweep(row: str) -> str | None:
-    """The sweep file's name a table row gives in its first or second cell."""
-    found = _SWEEP_CELL.match(row)
-    return found.group(1) if found else None
 
 
 def _made_by(runs: list[dict], lines: list[str]) -> list[str]:

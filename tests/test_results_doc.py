@@ -31,7 +31,7 @@ def test_every_section_of_tracking_md_says_what_made_it_and_imported_clips_have_
 
 
 def test_a_remade_section_keeps_the_rows_and_pictures_of_the_sweeps_it_does_not_remake():
-    from docs.tracking_results import with_kept_rows
+    from docs.sections import with_kept_rows
 
     def section(runs: str, rows: list[str], pictures: list[str]) -> str:
         table = ["| clip | sweep file | root (m) |", "|---|---|---|", *rows]
