@@ -6,6 +6,13 @@ policy's mean return over evaluation rollouts that train nothing.
     .venv/bin/python benchmarks/ars_reference.py --task swimmer --seeds 10 --episodes 1000 --eval-episodes 10 \
         --curves benchmarks/results/curves/ars_reference_swimmer.json    # docs/results.md's table, plot
     .venv/bin/python benchmarks/ars_reference.py --task hopper --seeds 10 --episodes 10000 --eval-episodes 100
+    .venv/bin/python benchmarks/ars_reference.py --task hopper --seeds 2,8,9 --episodes 10000 --only choreograph
+
+`--seeds` takes a count (seeds 0 .. N-1) or a list: a seed's numbers depend on nothing but its
+own config and seed on our side, so a longer run of some seeds extends a shorter run of all of
+them (the reference's do not repeat run to run: benchmarks/README.md). `--only` runs one side.
+`--set KEY=VALUE` gives both sides another value than the paper's (`--set directions=2 --set
+top=2 --set noise=0.03`).
 
 Prints, for each side, the training episodes until the evaluated return first reaches the paper's
 threshold (Swimmer 325, Hopper 3120), per seed and as median and quartiles over the seeds that reach
@@ -42,6 +49,8 @@ cloned (no network), the script says so and reports ours alone.
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -83,7 +92,18 @@ TASKS = {
 
 def options(parser) -> None:
     parser.add_argument("--task", choices=sorted(TASKS), default="swimmer")
-    parser.add_argument("--seeds", type=int, default=2, help="seeds 0 .. N-1 on both sides (default 2)")
+    parser.add_argument(
+        "--seeds", type=seed_list, default=[0, 1], help="N for seeds 0 .. N-1, or a list such as 2,8,9 (default 2)"
+    )
+    parser.add_argument("--only", choices=["choreograph", "reference"], help="run one side alone (default both)")
+    parser.add_argument(
+        "--set",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"another value for both sides, in place of the paper's ({', '.join(SETTABLE)}; repeatable)",
+    )
     parser.add_argument("--episodes", type=int, default=200, help="training episodes per seed (default 200)")
     parser.add_argument("--eval-episodes", type=int, default=5, help="rollouts per evaluation (the paper: 100)")
     parser.add_argument("--reference", default=REFERENCE, help="the ARS repository: a URL or a local clone")
@@ -93,6 +113,35 @@ def options(parser) -> None:
     parser.add_argument(
         "--curves", type=Path, metavar="FILE", help="also write both sides' evaluations (docs/results.py reads them)"
     )
+
+
+SETTABLE = {"step_size": float, "noise": float, "directions": int, "top": int}
+
+
+def setting(text: str) -> tuple[str, float | int]:
+    key, _, value = text.partition("=")
+    if key not in SETTABLE:
+        raise argparse.ArgumentTypeError(f"expected one of {', '.join(SETTABLE)} before '=', got {text!r}")
+    try:
+        number = SETTABLE[key](value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{key} takes a {SETTABLE[key].__name__}, got {value!r}") from None
+    if number <= 0:
+        raise argparse.ArgumentTypeError(f"{key} must be positive, got {value!r}")
+    return key, number
+
+
+def seed_list(text: str) -> list[int]:
+    """`N` (seeds 0 .. N-1) or comma-separated seeds: one seed's numbers do not depend on the others'."""
+    try:
+        seeds = list(range(int(text))) if "," not in text else [int(s) for s in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a count or a list of integers such as 2,8,9, got {text!r}"
+        ) from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected at least one seed, none negative or repeated, got {text!r}")
+    return seeds
 
 
 def episodes_to(threshold: float, evaluations: list[tuple[int, float]]) -> int | None:
@@ -283,46 +332,52 @@ def summarize(name: str, evaluations: dict[int, list[tuple[int, float]]], thresh
 def main() -> None:
     args = arguments(__doc__, options)
     spec = TASKS[args.task]
+    spec = dataclasses.replace(spec, params={**spec.params, **dict(args.set)})
+    if spec.params["top"] > spec.params["directions"]:
+        sys.exit(f"top ({spec.params['top']}) must not exceed directions ({spec.params['directions']})")
     import gymnasium
     import mujoco
 
     figures = Figures(describe({"mujoco": mujoco.__version__, "gymnasium": gymnasium.__version__}))
-    seeds = list(range(args.seeds))
+    seeds = args.seeds
     print(
         f"{spec.task}, ARS {spec.params}, seeds {seeds}, {args.episodes} training episodes, "
         f"{args.eval_episodes} evaluation rollouts every {EVAL_EVERY} iterations"
     )
     with tempfile.TemporaryDirectory(prefix="ars-reference-") as scratch:
-        started = time.perf_counter()
-        evaluations = ours(args, spec, seeds, Path(scratch))
-        mine = summarize("choreograph", evaluations, spec.threshold, time.perf_counter() - started)
-        started = time.perf_counter()
-        theirs_evaluations = reference(args, spec, seeds, Path(scratch))
-        theirs = None
+        evaluations, mine = {}, None
+        if args.only != "reference":
+            started = time.perf_counter()
+            evaluations = ours(args, spec, seeds, Path(scratch))
+            mine = summarize("choreograph", evaluations, spec.threshold, time.perf_counter() - started)
+        theirs_evaluations, theirs = None, None
+        if args.only != "choreograph":
+            started = time.perf_counter()
+            theirs_evaluations = reference(args, spec, seeds, Path(scratch))
         if theirs_evaluations is not None:
             theirs = summarize("reference", theirs_evaluations, spec.threshold, time.perf_counter() - started)
+    if mine is None and theirs is None:
+        sys.exit("nothing measured: --only reference, and the reference could not be cloned")
     task = args.task
-    peers = {} if theirs is None else {"reference": theirs["median"]}
-    figures.add(f"{task}_median_episodes_to_threshold", mine["median"], "episodes", peers=peers)
-    figures.add(
-        f"{task}_seeds_never_reaching",
-        mine["never"],
-        "seeds",
-        peers={} if theirs is None else {"reference": theirs["never"]},
-    )
-    figures.add(
-        f"{task}_median_final_eval_return",
-        mine["final_median"],
-        "return",
-        peers={} if theirs is None else {"reference": theirs["final_median"]},
-    )
-    if theirs is not None and theirs["median"] == theirs["median"] and mine["median"] == mine["median"]:
+    for key, unit, figure in (
+        ("median", "episodes", "median_episodes_to_threshold"),
+        ("never", "seeds", "seeds_never_reaching"),
+        ("final_median", "return", "median_final_eval_return"),
+    ):
+        if mine is None:
+            figures.add(f"{task}_reference_{figure}", theirs[key], unit)
+        else:
+            figures.add(f"{task}_{figure}", mine[key], unit, peers={} if theirs is None else {"reference": theirs[key]})
+    measured = mine is not None and theirs is not None
+    if measured and theirs["median"] == theirs["median"] and mine["median"] == mine["median"]:  # neither NaN
         ratio = mine["median"] / theirs["median"]
         print(f"median episodes to threshold, ours / reference: {ratio:.2f} (below 1: ours reaches it sooner)")
         figures.add(f"{task}_median_episodes_ours_over_reference", ratio, "ratio", target=1.0)
     figures.write(args.json)
     if args.curves is not None:
-        sides = {"choreograph": evaluations} | ({} if theirs_evaluations is None else {"reference": theirs_evaluations})
+        sides = ({} if mine is None else {"choreograph": evaluations}) | (
+            {} if theirs_evaluations is None else {"reference": theirs_evaluations}
+        )
         settings = {"eval_every": EVAL_EVERY, "eval_episodes": args.eval_episodes, "episodes": args.episodes}
         curves = {"task": spec.task, "threshold": spec.threshold, "params": spec.params, **settings, "sides": sides}
         args.curves.write_text(json.dumps(curves) + "\n")
