@@ -90,31 +90,6 @@ TASKS = {
 }
 
 
-def options(parser) -> None:
-    parser.add_argument("--task", choices=sorted(TASKS), default="swimmer")
-    parser.add_argument(
-        "--seeds", type=seed_list, default=[0, 1], help="N for seeds 0 .. N-1, or a list such as 2,8,9 (default 2)"
-    )
-    parser.add_argument("--only", choices=["choreograph", "reference"], help="run one side alone (default both)")
-    parser.add_argument(
-        "--set",
-        type=setting,
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help=f"another value for both sides, in place of the paper's ({', '.join(SETTABLE)}; repeatable)",
-    )
-    parser.add_argument("--episodes", type=int, default=200, help="training episodes per seed (default 200)")
-    parser.add_argument("--eval-episodes", type=int, default=5, help="rollouts per evaluation (the paper: 100)")
-    parser.add_argument("--reference", default=REFERENCE, help="the ARS repository: a URL or a local clone")
-    parser.add_argument(
-        "--bias", action="store_true", help="ours with a bias in its linear policy (the paper's and default: none)"
-    )
-    parser.add_argument(
-        "--curves", type=Path, metavar="FILE", help="also write both sides' evaluations (docs/results.py reads them)"
-    )
-
-
 SETTABLE = {"step_size": float, "noise": float, "directions": int, "top": int}
 
 
@@ -142,6 +117,31 @@ def seed_list(text: str) -> list[int]:
     if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
         raise argparse.ArgumentTypeError(f"expected at least one seed, none negative or repeated, got {text!r}")
     return seeds
+
+
+def options(parser) -> None:
+    parser.add_argument("--task", choices=sorted(TASKS), default="swimmer")
+    parser.add_argument(
+        "--seeds", type=seed_list, default=[0, 1], help="N for seeds 0 .. N-1, or a list such as 2,8,9 (default 2)"
+    )
+    parser.add_argument("--only", choices=["choreograph", "reference"], help="run one side alone (default both)")
+    parser.add_argument(
+        "--set",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"another value for both sides, in place of the paper's ({', '.join(SETTABLE)}; repeatable)",
+    )
+    parser.add_argument("--episodes", type=int, default=200, help="training episodes per seed (default 200)")
+    parser.add_argument("--eval-episodes", type=int, default=5, help="rollouts per evaluation (the paper: 100)")
+    parser.add_argument("--reference", default=REFERENCE, help="the ARS repository: a URL or a local clone")
+    parser.add_argument(
+        "--bias", action="store_true", help="ours with a bias in its linear policy (the paper's and default: none)"
+    )
+    parser.add_argument(
+        "--curves", type=Path, metavar="FILE", help="also write both sides' evaluations (docs/results.py reads them)"
+    )
 
 
 def episodes_to(threshold: float, evaluations: list[tuple[int, float]]) -> int | None:

@@ -69,7 +69,7 @@ def main() -> None:
     for key, lines in made_sections(runs, args.out.parent).items():
         made[key] = sections.with_kept_rows(before.get(key, ""), "\n".join(lines) + "\n", remade)
     args.out.write_text(sections.merged("\n".join(HEADER) + "\n", old, made))
-    kept = [key for key in sections.read(old) if key not in made]
+    kept = [key for key in before if key not in made]
     print(f"wrote {args.out}: made {', '.join(made) or 'none'}; kept {', '.join(kept) or 'none'}")
 
 
