@@ -7,14 +7,20 @@ acted from; `states` of them, drawn without replacement, are labelled by the exp
 (algorithms/common/lq.py) over `horizon` seconds from that state, `expert_iterations` iterations
 from the zero plan (a tracking task's reference PD targets alone), on the quadratic cost of the
 state's deviation from the task's target (a tracking task's reference state), as mpc's ilqr
-planner; the label is its plan's first action. The labels join the dataset with the observations
-they answer, and the student is trained on all of it: mean squared error, Adam, `epochs` passes in
-minibatches of `batch_size`, its observation normalizer the dataset's statistics.
+planner; the label is its plan's first action. With `augment`, each labelled state also has that
+many perturbed copies, moved by dx ~ N(0, diag(augment_position, augment_velocity)^2) in the
+tangent space, each labelled by the expert's own feedback there, u_0 + K_0 dx (K_0 from the last
+backward pass at that state): data near the states the student visits, at the cost of an
+observation each, not a plan (Mordatch et al. 2015 trained their network on such copies). The
+labels join the dataset with the observations they answer, and the student is trained on all of it:
+mean squared error, Adam, `epochs` passes in minibatches of `batch_size`, its observation normalizer
+the dataset's statistics.
 
 A DAgger iteration is 2 + 2 x `expert_iterations` of the trial's iterations: the visit, the zero
 plans' rollouts (a `follow` each), then per expert iteration the linearizations (a `linearize` per
 step of each plan) and the line search (a `follow` per step size per plan, 0 among them: the plan
-itself, so no plan's cost rises). The visit's rows carry the student's returns and tracking
+itself, so no plan's cost rises); with `augment`, one more: the copies' observations (an `observe`
+per labelled state). The visit's rows carry the student's returns and tracking
 metrics; `best` is the student with the highest mean return of a visit, `latest` the current one.
 """
 
@@ -34,7 +40,7 @@ from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, Tr
 from algorithms.common.lq import Regularization, quadratic_costs, regularized_backward_pass, step_sizes, trajectory_cost
 from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import WIDTH, Visit, Visited
-from workers.contract.planning import Follow, Followed, Linearize, Linearized
+from workers.contract.planning import Follow, Followed, Linearize, Linearized, Observe, Observed
 from workers.contract.policies import layout, pack
 from workers.contract.wire import Request, Result
 
@@ -50,6 +56,9 @@ class DaggerParams(BaseModel):
     velocity_cost: float = Field(0.01, ge=0, description="the expert's Q on the velocities and activations")
     action_cost: float = Field(0.01, gt=0, description="the expert's R on the actions")
     line_search: int = Field(8, ge=1, le=64, description="the expert's step sizes besides 0, 1 down to 1e-3")
+    augment: int = Field(0, ge=0, le=1000, description="perturbed copies of each labelled state, labelled u_0 + K_0 dx")
+    augment_position: float = Field(0.02, ge=0, description="the copies' standard deviation on the position tangent")
+    augment_velocity: float = Field(0.2, ge=0, description="their standard deviation on the velocities and activations")
     epochs: int = Field(20, ge=1, le=10_000, description="passes over the dataset per DAgger iteration")
     batch_size: int = Field(256, ge=1, le=1_000_000, description="samples per minibatch")
     lr: float = Field(1e-3, gt=0, description="Adam's learning rate")
@@ -75,6 +84,8 @@ class _Labelling:
     actions: np.ndarray | None = None  # (M, H, act_dim)
     gains: tuple[np.ndarray, np.ndarray] | None = None  # k (M, H, act_dim), K (M, H, act_dim, n): to search along
     regularization: np.ndarray | None = None  # (M, 2): each plan's mu and its rate
+    feedback: np.ndarray | None = None  # (M, act_dim, n): the expert's K_0 at each start, for the copies
+    moves: np.ndarray | None = None  # (M, augment, n): the copies' moves, being observed
 
 
 class Dagger:
@@ -113,6 +124,8 @@ class Dagger:
                 Visit(params=self._flat(), obs_mean=self.obs_mean, obs_std=self.obs_std, seeds=seeds, every=p.every)
             ]
         H, nu = self.horizon, self.shape.act_dim
+        if job.moves is not None:
+            return [Observe(start=s, moves=job.moves[j]) for j, s in enumerate(job.starts)]
         if job.actions is None:  # the zero plans
             return [Follow(start=s, actions=np.zeros((H, nu))) for s in job.starts]
         assert job.states is not None and job.points is not None
@@ -136,6 +149,8 @@ class Dagger:
         if job is None:
             [visited] = expect(answers, Visited)
             return self._visited(visited)
+        if job.moves is not None:
+            return self._observed(job, expect(answers, Observed))
         if job.actions is None:
             followed = expect(answers, Followed)
             self._plans(job, followed)
@@ -192,6 +207,7 @@ class Dagger:
 
     def _searched(self, job: _Labelling, candidates: list[Followed]) -> Told:
         assert job.regularization is not None
+        p = self.params
         M, S = len(job.starts), len(self.alphas)
         costs = np.array([self._cost(f) if not f.diverged else np.inf for f in candidates]).reshape(M, S)
         best = np.argmin(costs, axis=1)  # the first of equals: the plan itself
@@ -200,13 +216,33 @@ class Dagger:
             mu.fall() if best[j] else mu.rise()
             job.regularization[j] = mu.state()
         self._plans(job, [candidates[j * S + best[j]] for j in range(M)])
+        assert job.gains is not None
+        feedback = job.gains[1][:, 0]  # every plan starts at its labelled state: K_0 is the feedback there
         job.gains, job.done = None, job.done + 1
         env_steps = sum(len(f.actions) for f in candidates)
-        if job.done < self.params.expert_iterations:
+        if job.done < p.expert_iterations:
+            return Told(self._metrics(0, env_steps, job), ())
+        if p.augment:
+            n = feedback.shape[-1]
+            scale = np.full(n, p.augment_velocity)
+            scale[: self.shape.state.nv] = p.augment_position
+            job.feedback, job.moves = feedback, self.rng.standard_normal((M, p.augment, n)) * scale
             return Told(self._metrics(0, env_steps, job), ())
         assert job.actions is not None
-        self.data_obs = np.vstack([self.data_obs, job.obs])
-        self.data_labels = np.vstack([self.data_labels, job.actions[:, 0]])
+        return self._labelled(job, job.obs, job.actions[:, 0], env_steps)
+
+    def _observed(self, job: _Labelling, observed: list[Observed]) -> Told:
+        """The copies' observations in, each labelled by the expert's feedback at its state."""
+        assert job.actions is not None and job.feedback is not None and job.moves is not None
+        copies = job.actions[:, None, 0] + np.einsum("jan,jmn->jma", job.feedback, job.moves)
+        obs = np.vstack([job.obs, *(o.obs for o in observed)])
+        labels = np.vstack([job.actions[:, 0], copies.reshape(-1, self.shape.act_dim)])
+        return self._labelled(job, obs, labels, 0)
+
+    def _labelled(self, job: _Labelling, obs: np.ndarray, labels: np.ndarray, env_steps: int) -> Told:
+        """The labels join the dataset and the student is trained on it."""
+        self.data_obs = np.vstack([self.data_obs, obs])
+        self.data_labels = np.vstack([self.data_labels, labels])
         loss = self._train()
         metrics = self._metrics(0, env_steps, job, loss)
         self.labelling = None

@@ -1,5 +1,6 @@
-"""docs/tracking.md, made from run directories of tracking tasks: what samcon reconstructed, how
-often a feedback policy survives pushed starts, PPO's progress, and the pictures of the runs.
+"""docs/tracking.md, made from run directories of tracking tasks: what samcon and mpc reconstructed,
+how often a feedback policy and the planner itself survive pushed starts, DAgger's student, PPO's
+progress, and the pictures of the runs.
 
     python docs/tracking_results.py RUN_DIR... [--out docs/tracking.md]
 
@@ -24,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from algorithms.dagger import DaggerParams  # noqa: E402
 from algorithms.mpc import MpcParams  # noqa: E402
 from docs import sections  # noqa: E402
 from docs.results import read_run  # noqa: E402
@@ -77,12 +79,14 @@ def made_sections(runs: list[dict], out: Path) -> dict[str, list[str]]:
     """The sections these runs make, by key, each saying the command that made it. Clips imported from
     BVH have their own section, so that re-importing them remakes their rows alone."""
     imported = [r for r in runs if r["algorithm"] in ("samcon", "mpc") and _imported(r)]
-    bundled = [r for r in runs if r not in imported]
+    pushed = [r for r in runs if r["algorithm"] == "mpc" and r["task"].get("perturb_start")]
+    bundled = [r for r in runs if r not in imported and r not in pushed]
     groups = {
         "samcon": ([r for r in bundled if r["algorithm"] == "samcon"], _samcon),
         "mpc": ([r for r in bundled if r["algorithm"] == "mpc"], _mpc),
         "imported": (imported, _imported_clips),
         "feedback": ([r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"], _feedback),
+        "pushed": (pushed, _pushed),
         "dagger": ([r for r in runs if r["algorithm"] == "dagger"], _dagger),
     }
     made = {key: _made_by(chosen, make(chosen)) for key, (chosen, make) in groups.items() if chosen}
@@ -312,21 +316,59 @@ def _feedback(runs: list[dict]) -> list[str]:
     return [*lines, ""]
 
 
+def _pushed(runs: list[dict]) -> list[str]:
+    lines = [
+        "## mpc from the pushed starts",
+        "",
+        "The planner itself from pushed starts, one trial per held-out push (the trial's seed draws it, as",
+        "an evaluation's episode seed does, so these are the first of the feedback table's pushes): the share",
+        "of trials that reach the episode's end without a fall, the share that walk one cycle, the mean",
+        "length, and the executed steps' mean root error.",
+        "",
+        "| sweep file | planner | push (m/s) | episode: clip cycles | trials | survived, walked a cycle, mean length "
+        "| root (m) | wall time |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        lengths, fell, root = [], [], []
+        for folder in sorted((run["dir"] / "trials").iterdir()):
+            _, config, task = _trial(run, folder)
+            with np.load(folder / "best_policy.npz") as saved:
+                lengths.append(len(saved["tracking"]))
+                fell.append(bool(saved["fell"]))
+                root.append(saved["tracking"][:, TRACKING_COLUMNS.index("root_error")].mean())
+        info, params = task_info(task), config.algorithm_params()
+        assert isinstance(params, MpcParams)
+        seconds = info.max_episode_steps * info.frame_dt
+        cycle = round(clip_duration(task) / info.frame_dt)
+        whole = np.mean([n == info.max_episode_steps and not f for n, f in zip(lengths, fell)])
+        wall = max(rows[-1]["elapsed_s"] for rows in run["trials"].values())  # the trials share the workers
+        lines.append(
+            f"| `experiments/{run['sweep']['name']}.yaml` | {params.planner}, {params.horizon:g} s "
+            f"| {task.perturb_start:g} | {seconds / clip_duration(task):.1f} ({seconds:.1f} s) | {len(lengths)} "
+            f"| {whole:.0%}, {np.mean(np.array(lengths) >= cycle):.0%}, {np.mean(lengths):.0f} steps "
+            f"| {np.mean(root):.3f} | {wall:.0f} s |"
+        )
+    return [*lines, ""]
+
+
 def _dagger(runs: list[dict]) -> list[str]:
     lines = [
         "## DAgger: an MLP distilled from iLQR",
         "",
         f"The best student (the highest mean return of a visit) on {len(HELD_OUT_SEEDS)} starts the training never",
         "saw, at seeded times of the clip (reference state initialization), for the task's `episode_seconds`: the",
-        "share that reach the episode's end without a fall, and the mean length.",
+        "share that reach the episode's end without a fall, and the mean length. Labels count the perturbed",
+        "copies of each labelled state (`augment`) with it.",
         "",
-        "| sweep file | DAgger iterations | labels | episode (s) | student: reached the end, mean length "
-        "| env steps of training | wall time |",
-        "|---|---|---|---|---|---|---|",
+        "| sweep file | DAgger iterations | copies per state | labels | episode (s) "
+        "| student: reached the end, mean length | env steps of training | wall time |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
-        info = task_info(task)
+        info, settings = task_info(task), config.algorithm_params()
+        assert isinstance(settings, DaggerParams)
         with np.load(folder / "best_policy.npz") as saved:
             names = [name for name, _ in layout(config.policy, info.obs_dim, info.act_dim)]
             params = np.concatenate([saved[name].ravel() for name in names])
@@ -338,9 +380,10 @@ def _dagger(runs: list[dict]) -> list[str]:
         visits = [r for r in rows if r.get("mean_return") is not None]
         whole = np.mean(done.lengths == info.max_episode_steps)
         lines.append(
-            f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {rows[-1]['dataset']:,} "
-            f"| {info.max_episode_steps * info.frame_dt:.1f} | {whole:.0%}, {done.lengths.mean():.0f} steps "
-            f"| {rows[-1]['env_steps']:,} | {rows[-1]['elapsed_s']:.0f} s |"
+            f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {settings.augment} "
+            f"| {rows[-1]['dataset']:,} | {info.max_episode_steps * info.frame_dt:.1f} "
+            f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {rows[-1]['env_steps']:,} "
+            f"| {rows[-1]['elapsed_s']:.0f} s |"
         )
     return [*lines, ""]
 

@@ -8,9 +8,8 @@ from workers.contract import wire
 from workers.contract.kinds import Collect, SlotState
 from workers.contract.policies import num_params
 from workers.contract.policies.mlp import MlpPolicy
-from workers.simulation.collect import state_size
 from workers.simulation.handlers import JobRunner
-from workers.simulation.tasks import Task
+from workers.simulation.tasks import Task, state_size
 
 POLICY = MlpPolicy(hidden=[16])
 

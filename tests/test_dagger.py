@@ -1,6 +1,6 @@
 """DAgger: an MLP student distilled from the iLQR expert on the states it visits, with the same
 numbers on any number of workers and across kill -9; the visit job's states are the ones the
-student acted from."""
+student acted from, and the observe job's observations the ones the task gives at moved states."""
 
 from __future__ import annotations
 
@@ -8,13 +8,19 @@ import mujoco
 import numpy as np
 import yaml
 
+from algorithms.common.interface import TrialShape
+from algorithms.dagger import Dagger, DaggerParams, _Labelling
+from orchestrator.motion import ImitateConfig, resolve
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
-from tests.test_tracking_methods import _same_after_kill_9_on_two_workers_as_on_one, run_job
+from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, run_job
 from workers.contract.kinds import Visit, Visited
+from workers.contract.planning import Observe, Observed
+from workers.contract.policies import num_params
+from workers.contract.policies.base import StateSize
 from workers.contract.policies.linear import LinearPolicy
-from workers.simulation.collect import STATE_SPEC, state_size
-from workers.simulation.tasks import Task
+from workers.contract.policies.mlp import MlpPolicy
+from workers.simulation.tasks import STATE_SPEC, Task, state_size
 
 SWEEP = yaml.safe_load((ROOT / "experiments" / "pendulum-dagger.yaml").read_text())
 
@@ -38,10 +44,47 @@ def test_the_student_learns_from_the_expert_s_labels_to_balance_the_pendulum_for
     assert replay.returncode == 0 and "1000 steps, return 1000.0" in replay.stdout, replay.stdout + replay.stderr
 
 
+def test_perturbed_copies_of_each_labelled_state_join_the_dataset_and_the_student_still_balances(tmp_path):
+    run_dir = tmp_path / "run"
+    sweep = write(tmp_path, {**SWEEP, "params": {**SWEEP["params"], "augment": 4}, "budget": {"iterations": 27}})
+    result = run_cli("run", str(sweep), "--in-process", "--run-dir", str(run_dir))
+    assert result.returncode == 0, result.stdout + result.stderr
+    rows = read_metrics(run_dir)["c0-s0"]
+    visits = rows[::9]  # a DAgger iteration is 9 trial iterations: the visit, the expert's 7, the copies'
+    assert [row["iteration"] for row in visits] == [1, 10, 19]
+    labelled = [b["dataset"] - a["dataset"] for a, b in zip(rows[7::9], rows[8::9])]
+    assert all(n > 0 and n % 5 == 0 for n in labelled) and labelled[-1] == 5 * 32, labelled  # each state and 4 copies
+    assert visits[-1]["mean_return"] == 1000.0
+
+
 def test_dagger_gives_the_same_numbers_on_one_worker_and_on_two_killed_and_resumed(tmp_path):
-    _same_after_kill_9_on_two_workers_as_on_one(
-        tmp_path, {**SWEEP, "budget": {"iterations": 12}, "checkpoint": {"every": 1}}
-    )
+    # the second kill after iteration 8, the expert's last: the copies' observations are pending
+    sweep = {**SWEEP, "params": {**SWEEP["params"], "augment": 2}, "budget": {"iterations": 12}}
+    _same_after_kill_9_on_two_workers_as_on_one(tmp_path, {**sweep, "checkpoint": {"every": 1}}, second_kill=8)
+
+
+def test_an_observe_job_gives_the_observation_the_task_gives_at_the_moved_state():
+    pendulum = Task("InvertedPendulum-v5")  # its observation is (qpos, qvel), so a move adds to it
+    obs, _ = pendulum.env.reset(seed=3)
+    start = np.empty(state_size(pendulum))
+    mujoco.mj_getState(pendulum.env.model, pendulum.env.data, start, STATE_SPEC)
+    moves = np.array([[0.0, 0.0, 0.0, 0.0], [0.1, -0.05, 0.5, -0.25]])
+    [observed] = run_job("InvertedPendulum-v5", LinearPolicy(), Observe(start=start, moves=moves))
+    assert isinstance(observed, Observed)
+    np.testing.assert_array_equal(observed.obs[0], obs)
+    np.testing.assert_allclose(observed.obs[1], obs + moves[1], atol=1e-12)
+    walk = resolve(ImitateConfig(**WALK))
+    humanoid = Task(walk)
+    obs, _ = humanoid.reference.reset(seed=0)
+    start = np.empty(state_size(humanoid))
+    mujoco.mj_getState(humanoid.env.model, humanoid.env.data, start, STATE_SPEC)
+    tangent = 2 * humanoid.info.state.nv + humanoid.info.state.na
+    moves = np.zeros((2, tangent))
+    moves[1, 2] = 0.1  # the root 10 cm higher
+    [observed] = run_job(walk, MlpPolicy(hidden=[4]), Observe(start=start, moves=moves))
+    np.testing.assert_array_equal(observed.obs[0], obs)
+    np.testing.assert_allclose(observed.obs[1][0], obs[0] + 0.1)  # the root's height comes first
+    np.testing.assert_allclose(observed.obs[1][1:], obs[1:], atol=1e-9)  # the rest is relative to the root
 
 
 def test_a_visit_keeps_every_kth_state_the_policy_acted_from_with_its_observation():
@@ -78,3 +121,36 @@ def test_bad_dagger_params_exit_2_naming_the_key(tmp_path):
         assert not (tmp_path / "x").exists()
     result = run_cli("run", str(write(tmp_path, {**SWEEP, "policy": {"type": "linear"}})), "--in-process")
     assert result.returncode == 2 and "dagger takes mlp policies, not linear" in " ".join(result.stdout.split())
+
+
+def test_a_copy_s_label_is_what_the_expert_plans_from_the_copy_to_first_order():
+    """u_0 + K_0 dx predicts the expert's own label at a moved state: a plan made from the copy
+    itself gives nearly the same action (the pendulum near upright is nearly linear), and a feedback
+    of the wrong sign or from the wrong state would not."""
+    policy = MlpPolicy(hidden=[32, 32])
+    shape = TrialShape(4, 1, policy, num_params(policy, 4, 1), 0, None, None, None, 0.04, StateSize(2, 2, 0))
+    params = DaggerParams(**{**SWEEP["params"], "states": 4, "augment": 3, "augment_position": 0.01})
+    dagger = Dagger(params, shape)
+
+    def answers(requests) -> list:  # a job each: their shared fields differ
+        return [result for request in requests for result in run_job("InvertedPendulum-v5", policy, request)]
+
+    while dagger.labelling is None or dagger.labelling.moves is None:  # the visit, then the expert's plans
+        dagger.tell(answers(dagger.ask()))
+    copies = dagger.labelling
+    dagger.tell(answers(dagger.ask()))
+    labels = dagger.data_labels
+    planned, predicted = labels[:4], labels[4:].reshape(4, 3, 1)
+
+    task, moved = Task("InvertedPendulum-v5"), np.empty((4 * 3, state_size(Task("InvertedPendulum-v5"))))
+    for i, (start, dx) in enumerate((s, dx) for s, moves in zip(copies.starts, copies.moves) for dx in moves):
+        task.move_to(start, dx)
+        mujoco.mj_getState(task.env.model, task.env.data, moved[i], STATE_SPEC)
+    expert = Dagger(params.model_copy(update={"augment": 0}), shape)
+    expert.labelling = _Labelling(starts=moved, obs=np.zeros((len(moved), 4)))
+    while expert.labelling is not None:
+        expert.tell(answers(expert.ask()))
+    replanned = expert.data_labels.reshape(4, 3, 1)
+    step = np.abs(predicted - planned[:, None]).max()
+    assert step > 0.05, step  # the copies' labels move
+    assert np.abs(replanned - predicted).max() < 0.1 * step, (replanned - predicted, step)

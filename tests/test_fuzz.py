@@ -29,12 +29,13 @@ from tests.test_tracking_methods import WALK
 from workers.contract import environment, wire
 from workers.contract.environment import Environment, Probe
 from workers.contract.kinds import Evaluate, Perturb, Ping, Record, Visit
-from workers.contract.planning import Follow, Linearize, Simulate
+from workers.contract.planning import Follow, Linearize, Observe, Simulate
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.open_loop import OpenLoopPolicy
 from workers.contract.policies.time_varying import TimeVaryingPolicy
 from workers.simulation.environment import describe
 from workers.simulation.handlers import JobRunner
+from workers.simulation.tasks import Task, state_size
 
 CASES, CASES_PER_EXAMPLE = 10_000, 10
 # Decoding a message may map at most this much more memory (4 times the largest message allowed).
@@ -85,6 +86,12 @@ def _messages() -> dict[str, tuple[bytes, object]]:
             task="InvertedPendulum-v5",
             policy=linear,
             requests=(Visit(params=params, seeds=np.array([1, 2]), every=3, **normalizer),),
+        ),
+        "observe": wire.Job(
+            job_id="t/i0/9",
+            task="InvertedPendulum-v5",
+            policy=linear,
+            requests=(Observe(start=np.zeros(state_size(Task("InvertedPendulum-v5"))), moves=np.full((2, 4), 0.1)),),
         ),
         "follow": wire.Job(
             job_id="t/i0/7",

@@ -11,10 +11,9 @@ from tests.test_motion import humanoid_task
 from workers.contract import wire
 from workers.contract.planning import Linearize, Linearized
 from workers.contract.policies.linear import LinearPolicy
-from workers.simulation.collect import STATE_SPEC
 from workers.simulation.handlers import JobRunner
 from workers.simulation.linearize import linearize
-from workers.simulation.tasks import Task
+from workers.simulation.tasks import STATE_SPEC, Task
 
 
 def run(task: str, *requests: Linearize) -> tuple[bool, bytes]:

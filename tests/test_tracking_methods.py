@@ -126,13 +126,14 @@ def test_a_window_starts_where_the_last_one_ended_on_any_copy_of_the_task():
     assert whole.cost == pytest.approx(head.cost + tail.cost, rel=1e-12)
 
 
-def _same_after_kill_9_on_two_workers_as_on_one(tmp_path: Path, base: dict) -> None:
+def _same_after_kill_9_on_two_workers_as_on_one(tmp_path: Path, base: dict, second_kill: int = 3) -> None:
+    """Killed once after two metrics rows and again once checkpoint `second_kill` is written."""
     path = write(tmp_path, base)
     reference = tmp_path / "one"
     result = run_cli("run", str(path), "--workers", "1", "--run-dir", str(reference))
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = tmp_path / "killed"
-    kill_points = [lambda: metrics_rows(run_dir) >= 2, lambda: checkpoint_written(run_dir, 3)]
+    kill_points = [lambda: metrics_rows(run_dir) >= 2, lambda: checkpoint_written(run_dir, second_kill)]
     returncode, output = killed_and_resumed(path, run_dir, kill_points)
     assert returncode == 0, output
     assert_same_results(run_dir, reference)

@@ -1,6 +1,7 @@
-"""The planners' kinds of request (samcon's, LQR's, iLQR's and mpc's), and their results: each
-starts from a physics state that travels in it, MuJoCo's integration state (empty: the task's own
-start), and none runs a policy's actor. Defined as workers/contract/kinds.py defines the others.
+"""The planners' kinds of request (samcon's, LQR's, iLQR's, mpc's and DAgger's expert's), and their
+results: each starts from a physics state that travels in it, MuJoCo's integration state (empty:
+the task's own start), and none runs a policy's actor. Defined as workers/contract/kinds.py defines
+the others.
 """
 
 from __future__ import annotations
@@ -204,3 +205,37 @@ class Follow(Request):
     def answered_by(self, result: Result) -> str | None:
         assert isinstance(result, Followed)
         return None if result.actions.shape == self.actions.shape else f"actions {result.actions.shape}"
+
+
+class Observed(Result):
+    """The task's observation at each moved state: what a policy would see there."""
+
+    obs: Matrix  # (moves, obs_dim)
+
+    @model_validator(mode="after")
+    def _finite(self) -> Observed:
+        if not all_finite(self.obs):
+            raise ValueError("observations must be finite")
+        return self
+
+
+class Observe(Request):
+    """The task's observations at physics state `start` moved by each row of `moves` in its tangent
+    space (positions through `mj_integratePos`, velocities, activations): DAgger's perturbed copies
+    of a state its expert labelled."""
+
+    KIND: ClassVar[str] = "observe"
+    RESULT: ClassVar[type[Result]] = Observed
+    start: Vector
+    moves: Matrix  # (moves, 2 nv + na)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Observe:
+        if not 1 <= self.moves.shape[0] <= 10_000 or not all_finite(self.start, self.moves):
+            raise ValueError("1 to 10,000 finite moves, and a finite start state")
+        return self
+
+    def answered_by(self, result: Result) -> str | None:
+        assert isinstance(result, Observed)
+        moves = self.moves.shape[0]
+        return None if result.obs.shape[0] == moves else f"{result.obs.shape[0]} observations, not {moves}"

@@ -16,13 +16,7 @@ import numpy as np
 from workers.contract.kinds import WIDTH, Collected, SlotState
 from workers.contract.policies.base import Actor
 from workers.simulation.motion.imitate import episode_row
-from workers.simulation.tasks import Task
-
-STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
-def state_size(task: Task) -> int:
-    return mujoco.mj_stateSize(task.env.model, STATE_SPEC)
+from workers.simulation.tasks import STATE_SPEC, Task, state_size
 
 
 def episode_seed(reset_seed: int, slot: int, episode: int) -> int:

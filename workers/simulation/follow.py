@@ -9,8 +9,7 @@ import numpy as np
 from workers.contract.kinds import WIDTH
 from workers.contract.motion import FROM_CLIP_START
 from workers.contract.planning import Follow, Followed
-from workers.simulation.collect import STATE_SPEC, state_size
-from workers.simulation.tasks import Task
+from workers.simulation.tasks import STATE_SPEC, Task, state_size
 
 
 def follow(task: Task, request: Follow) -> Followed:

@@ -31,16 +31,26 @@ from workers.contract.kinds import (
     Visit,
     Visited,
 )
-from workers.contract.planning import Follow, Followed, Linearize, Linearized, Simulate, Simulated
+from workers.contract.planning import (
+    Follow,
+    Followed,
+    Linearize,
+    Linearized,
+    Observe,
+    Observed,
+    Simulate,
+    Simulated,
+)
 from workers.contract.policies import PolicySpec, num_params, policy_type, unflatten
 from workers.contract.policies.base import Acting, Actor
 from workers.contract.tasks import TaskSpec
-from workers.simulation.collect import run_slot, state_size
+from workers.simulation.collect import run_slot
 from workers.simulation.follow import follow
 from workers.simulation.linearize import linearize
+from workers.simulation.observe import observe
 from workers.simulation.rollout import evaluate, record_episode, visit
 from workers.simulation.samcon import simulate_window
-from workers.simulation.tasks import Task
+from workers.simulation.tasks import Task, state_size
 
 R = TypeVar("R", bound=wire.Request)
 Handler = Callable[[Task, PolicySpec, Sequence[Any]], list[wire.Result]]
@@ -170,6 +180,15 @@ def _follow(task: Task, spec: PolicySpec, requests: Sequence[Follow]) -> list[Fo
         raise ValueError(f"{task.task_id} needs gains on {tangent} tangent entries and states of nq + nv + na")
     check_states(task, [first.start] if len(first.start) else [])
     return [follow(task, r) for r in requests]
+
+
+@handles(Observe)
+def _observe(task: Task, spec: PolicySpec, requests: Sequence[Observe]) -> list[Observed]:
+    tangent = 2 * task.info.state.nv + task.info.state.na
+    if any(r.moves.shape[1] != tangent for r in requests):
+        raise ValueError(f"{task.task_id} needs moves of {tangent} tangent entries")
+    check_states(task, [r.start for r in requests])
+    return [observe(task, r) for r in requests]
 
 
 @handles(Ping)

@@ -16,8 +16,7 @@ import mujoco
 import numpy as np
 
 from workers.contract.planning import Linearize, Linearized
-from workers.simulation.collect import STATE_SPEC, state_size
-from workers.simulation.tasks import Task
+from workers.simulation.tasks import STATE_SPEC, Task, state_size
 
 
 def linearize(task: Task, request: Linearize) -> Linearized:
@@ -54,11 +53,7 @@ def _at_rest(task: Task) -> np.ndarray:
 def _step(task: Task, start: np.ndarray, controls: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """(qpos, qvel, act) one control step after `start` moved by the tangent `dx`."""
     model, data = task.env.model, task.env.data
-    nv = model.nv
-    mujoco.mj_setState(model, data, start, STATE_SPEC)
-    mujoco.mj_integratePos(model, data.qpos, dx[:nv], 1.0)
-    data.qvel[:] += dx[nv : 2 * nv]
-    data.act[:] += dx[2 * nv :]
+    task.move_to(start, dx)
     data.ctrl[:] = controls
     mujoco.mj_step(model, data, nstep=task.substeps)
     return np.concatenate([data.qpos, data.qvel, data.act])

@@ -9,9 +9,8 @@ import numpy as np
 
 from workers.contract.kinds import WIDTH, Evaluated, Recorded, Visited
 from workers.contract.policies.base import Actor
-from workers.simulation.collect import STATE_SPEC, state_size
 from workers.simulation.motion.imitate import episode_row
-from workers.simulation.tasks import Task
+from workers.simulation.tasks import STATE_SPEC, Task, state_size
 
 
 def run_episode(

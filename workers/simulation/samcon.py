@@ -8,8 +8,7 @@ import numpy as np
 from workers.contract.kinds import WIDTH
 from workers.contract.motion import FROM_CLIP_START
 from workers.contract.planning import Simulate, Simulated
-from workers.simulation.collect import STATE_SPEC, state_size
-from workers.simulation.tasks import Task
+from workers.simulation.tasks import STATE_SPEC, Task, state_size
 
 
 def simulate_window(task: Task, request: Simulate) -> Simulated:

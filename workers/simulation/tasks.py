@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache, lru_cache
-from typing import cast
+from typing import Any, cast
 
 import gymnasium as gym
 import mujoco
@@ -17,6 +17,8 @@ from workers.contract.policies.base import StateSize
 from workers.contract.tasks import TaskSpec
 from workers.simulation.lean import Step, lean_step
 from workers.simulation.motion import imitate
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION  # the physics state that travels in jobs
 
 
 @lru_cache(maxsize=1)
@@ -108,6 +110,23 @@ class Task:
         mujoco.mj_differentiatePos(model, dq, 1.0, point[:nq], data.qpos)
         return np.concatenate([dq, data.qvel - point[nq : nq + nv], data.act - point[nq + nv :]])
 
+    def move_to(self, start: np.ndarray, dx: np.ndarray) -> None:
+        """Set the physics state to integration state `start` moved by `dx` in the tangent space
+        (deviation_from's inverse; kinematics not computed)."""
+        model, data = self.env.model, self.env.data
+        nv = model.nv
+        mujoco.mj_setState(model, data, start, STATE_SPEC)
+        mujoco.mj_integratePos(model, data.qpos, dx[:nv], 1.0)
+        data.qvel[:] += dx[nv : 2 * nv]
+        data.act[:] += dx[2 * nv :]
+
+    def observe(self) -> np.ndarray:
+        """The observation of the physics state now, as a reset or a step returns it."""
+        mujoco.mj_forward(self.env.model, self.env.data)
+        if self.reference is not None:
+            return self.reference.observation()
+        return cast(Any, self.env)._get_obs()  # what gymnasium's v5 MuJoCo envs' reset and step return
+
     def control_step(self) -> int:
         """Control steps since the episode's reset (a tracking task's: since the clip's start)."""
         if self.reference is not None:
@@ -127,6 +146,10 @@ class Task:
         """The actuator controls a step from the state now applies for `action` (a tracking task's:
         the reference's PD targets plus the action)."""
         return action if self.reference is None else self.reference.controls(action)
+
+
+def state_size(task: Task) -> int:
+    return mujoco.mj_stateSize(task.env.model, STATE_SPEC)
 
 
 @cache
