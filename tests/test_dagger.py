@@ -142,7 +142,8 @@ def test_a_copy_s_label_is_what_the_expert_plans_from_the_copy_to_first_order():
     labels = dagger.data_labels
     planned, predicted = labels[:4], labels[4:].reshape(4, 3, 1)
 
-    task, moved = Task("InvertedPendulum-v5"), np.empty((4 * 3, state_size(Task("InvertedPendulum-v5"))))
+    task = Task("InvertedPendulum-v5")
+    moved = np.empty((4 * 3, state_size(task)))
     for i, (start, dx) in enumerate((s, dx) for s, moves in zip(copies.starts, copies.moves) for dx in moves):
         task.move_to(start, dx)
         mujoco.mj_getState(task.env.model, task.env.data, moved[i], STATE_SPEC)
