@@ -10,9 +10,9 @@ state's deviation from the task's target (a tracking task's reference state), as
 planner; the label is its plan's first action. With `augment`, each labelled state also has that
 many perturbed copies, moved by dx ~ N(0, diag(augment_position, augment_velocity)^2) in the
 tangent space, each labelled by the expert's own feedback there, u_0 + K_0 dx (K_0 from the last
-backward pass at that state): data near the states the student visits, at the cost of an
-observation each, not a plan (Mordatch et al. 2015 trained their network on such copies). The
-labels join the dataset with the observations they answer, and the student is trained on all of it:
+backward pass at that state) clipped to the task's action bounds: data near the states the student
+visits, at the cost of an observation each, not a plan (Mordatch et al. 2015 trained their network
+on such copies). The labels join the dataset with the observations they answer, and the student is trained on all of it:
 mean squared error, Adam, `epochs` passes in minibatches of `batch_size`, its observation normalizer
 the dataset's statistics.
 
@@ -235,6 +235,9 @@ class Dagger:
         """The copies' observations in, each labelled by the expert's feedback at its state."""
         assert job.actions is not None and job.feedback is not None and job.moves is not None
         copies = job.actions[:, None, 0] + np.einsum("jan,jmn->jma", job.feedback, job.moves)
+        if self.shape.act_low is not None and self.shape.act_high is not None:
+            # what the expert would apply there: its workers clip every action to the task's bounds
+            copies = np.clip(copies, self.shape.act_low, self.shape.act_high)
         obs = np.vstack([job.obs, *(o.obs for o in observed)])
         labels = np.vstack([job.actions[:, 0], copies.reshape(-1, self.shape.act_dim)])
         return self._labelled(job, obs, labels, 0)

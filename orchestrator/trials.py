@@ -47,6 +47,8 @@ def trial_shape(spec: TrialSpec) -> TrialShape:
         frame_dt=info.frame_dt,
         state=info.state,
         tracked=info.tracked,
+        act_low=info.act_low,
+        act_high=info.act_high,
     )
 
 

@@ -4,6 +4,8 @@ student acted from, and the observe job's observations the ones the task gives a
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import yaml
@@ -155,3 +157,23 @@ def test_a_copy_s_label_is_what_the_expert_plans_from_the_copy_to_first_order():
     step = np.abs(predicted - planned[:, None]).max()
     assert step > 0.05, step  # the copies' labels move
     assert np.abs(replanned - predicted).max() < 0.1 * step, (replanned - predicted, step)
+
+
+def test_a_copy_s_label_is_clipped_to_the_task_s_action_bounds_as_the_expert_s_workers_clip():
+    """Copies far from their state ask the feedback for more than the pendulum's motor gives (+-3):
+    unclipped, those labels would teach the student actions no rollout can apply."""
+    policy = MlpPolicy(hidden=[32, 32])
+    params = DaggerParams(**{**SWEEP["params"], "states": 4, "augment": 8, "augment_velocity": 3.0})
+
+    def labels(bounds: dict) -> np.ndarray:
+        shape = TrialShape(4, 1, policy, num_params(policy, 4, 1), 0, None, None, None, 0.04, StateSize(2, 2, 0))
+        dagger = Dagger(params, dataclasses.replace(shape, **bounds))
+        while not len(dagger.data_labels):
+            requests = dagger.ask()
+            dagger.tell([result for request in requests for result in run_job("InvertedPendulum-v5", policy, request)])
+        return dagger.data_labels
+
+    unbounded = labels({})
+    assert np.abs(unbounded).max() > 3, unbounded
+    bounded = labels({"act_low": np.array([-3.0]), "act_high": np.array([3.0])})
+    assert np.array_equal(bounded, np.clip(unbounded, -3, 3)), (bounded, unbounded)

@@ -138,6 +138,8 @@ class TrialShape:
     frame_dt: float  # seconds a control step lasts
     state: StateSize  # of the task's physics state
     tracked: bool = False  # a tracking task: its results carry tracking rows
+    act_low: np.ndarray | None = None  # the task's action bounds (None: unbounded); workers clip to them
+    act_high: np.ndarray | None = None
 
 
 P = TypeVar("P", bound=BaseModel)
