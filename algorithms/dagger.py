@@ -21,7 +21,9 @@ plans' rollouts (a `follow` each), then per expert iteration the linearizations 
 step of each plan) and the line search (a `follow` per step size per plan, 0 among them: the plan
 itself, so no plan's cost rises); with `augment`, one more: the copies' observations (an `observe`
 per labelled state). The visit's rows carry the student's returns and tracking
-metrics; `best` is the student with the highest mean return of a visit, `latest` the current one.
+metrics, a labelling's last row the student's error on the states just labelled before it trains
+on them (what DAgger measures: how far the student's learning carries to where it goes) and its
+fit after; `best` is the student with the highest mean return of a visit, `latest` the current one.
 """
 
 from __future__ import annotations
@@ -69,6 +71,9 @@ class DaggerMetrics(Metrics):
     dataset: int = reported("labelled samples so far")
     label_cost: float | None = internal("the expert's mean plan cost over the states it labels")
     train_loss: float | None = internal("the student's mean squared error over its last epoch")
+    label_error: float | None = internal(
+        "the student's mean squared error on the states just labelled, before it trains on them"
+    )
 
 
 @dataclass
@@ -178,6 +183,7 @@ class Dagger:
             dataset=len(self.data_labels),
             label_cost=None,
             train_loss=None,
+            label_error=None,
             tracking=tracking_means(episodes.tracking, self.tracked),
         )
         return Told(metrics, ("best",) if improved else ())
@@ -244,10 +250,12 @@ class Dagger:
 
     def _labelled(self, job: _Labelling, obs: np.ndarray, labels: np.ndarray, env_steps: int) -> Told:
         """The labels join the dataset and the student is trained on it."""
+        assert job.actions is not None
+        error = self._error(job.obs, job.actions[:, 0])  # where it went, not the copies
         self.data_obs = np.vstack([self.data_obs, obs])
         self.data_labels = np.vstack([self.data_labels, labels])
         loss = self._train()
-        metrics = self._metrics(0, env_steps, job, loss)
+        metrics = self._metrics(0, env_steps, job, loss, error)
         self.labelling = None
         return Told(metrics, ("latest",))
 
@@ -258,6 +266,13 @@ class Dagger:
         mu = Regularization()  # iLQG's schedule, as mpc's ilqr planner
         mu.load(list(state))
         return mu
+
+    def _error(self, obs: np.ndarray, labels: np.ndarray) -> float:
+        """The student's mean squared error on labelled states (DAgger's measure of how far what it
+        learnt carries to the states it visits next: its train loss says how well it fits the old)."""
+        with torch.no_grad():
+            predicted = self.student(torch.from_numpy((obs - self.obs_mean) / self.obs_std))
+        return float(torch.nn.functional.mse_loss(predicted, torch.from_numpy(labels)))
 
     def _train(self) -> float:
         """Fit the student to the whole dataset; its mean squared error over the last epoch."""
@@ -278,7 +293,9 @@ class Dagger:
                 total += loss.item() * len(batch)
         return total / len(x)
 
-    def _metrics(self, episodes: int, env_steps: int, job: _Labelling, loss: float | None = None) -> DaggerMetrics:
+    def _metrics(
+        self, episodes: int, env_steps: int, job: _Labelling, loss: float | None = None, error: float | None = None
+    ) -> DaggerMetrics:
         assert job.residuals is not None and job.actions is not None
         label_cost = float(
             np.mean([trajectory_cost(r, a, self.q, self.r, self.q) for r, a in zip(job.residuals, job.actions)])
@@ -291,6 +308,7 @@ class Dagger:
             dataset=len(self.data_labels),
             label_cost=label_cost,
             train_loss=loss,
+            label_error=error,
             tracking=tracking_means(np.zeros((0, WIDTH)), self.tracked),
         )
 

@@ -359,11 +359,16 @@ def _dagger(runs: list[dict]) -> list[str]:
         f"The best student (the highest mean return of a visit) on {len(HELD_OUT_SEEDS)} starts the training never",
         "saw, at seeded times of the clip (reference state initialization), for the task's `episode_seconds`: the",
         "share that reach the episode's end without a fall, and the mean length. Labels count the perturbed",
-        "copies of each labelled state (`augment`) with it.",
+        "copies of each labelled state (`augment`) with it. The student's mean squared error on the dataset",
+        "after its last training (its fit), and on the states of each labelling before it trained on them",
+        "(how far what it learnt carries to the states it visits next), at the first labelling (the untrained",
+        "student's output is near zero: about the labels' own mean square) and the last. The expert itself,",
+        "planning every step from the first of these starts, is `benchmarks/dagger_expert.py`.",
         "",
         "| sweep file | DAgger iterations | copies per state | labels | episode (s) "
-        "| student: reached the end, mean length | env steps of training | wall time |",
-        "|---|---|---|---|---|---|---|---|",
+        "| student: reached the end, mean length | fit | error on the next states: first, last "
+        "| env steps of training | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -379,10 +384,12 @@ def _dagger(runs: list[dict]) -> list[str]:
         rows = run["trials"][0]
         visits = [r for r in rows if r.get("mean_return") is not None]
         whole = np.mean(done.lengths == info.max_episode_steps)
+        errors = [r["label_error"] for r in rows if r.get("label_error") is not None]
         lines.append(
             f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {settings.augment} "
             f"| {rows[-1]['dataset']:,} | {info.max_episode_steps * info.frame_dt:.1f} "
-            f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {rows[-1]['env_steps']:,} "
+            f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {rows[-1]['train_loss']:.4f} "
+            f"| {errors[0]:.4f}, {errors[-1]:.4f} | {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
         )
     return [*lines, ""]

@@ -42,6 +42,8 @@ def test_the_student_learns_from_the_expert_s_labels_to_balance_the_pendulum_for
         costs = [row["label_cost"] for row in rows[first + 1 : first + 8]]
         assert all(b <= a + 1e-12 for a, b in zip(costs, costs[1:])) and costs[-1] < costs[0], costs
         assert rows[first + 7]["train_loss"] is not None
+    errors = [rows[first + 7]["label_error"] for first in range(0, 24, 8)]  # before each training
+    assert errors[-1] < 0.1 * errors[0], errors  # what it learnt carries to the states it visits next
     replay = run_cli("replay", str(run_dir), "--trial", "c0-s0", "--seed", "7", "--save", str(tmp_path / "r.rrd"))
     assert replay.returncode == 0 and "1000 steps, return 1000.0" in replay.stdout, replay.stdout + replay.stderr
 
