@@ -8,22 +8,22 @@ acted from; `states` of them, drawn without replacement, are labelled by the exp
 from the zero plan (a tracking task's reference PD targets alone), on the quadratic cost of the
 state's deviation from the task's target (a tracking task's reference state), as mpc's ilqr
 planner; the label is its plan's first action. With `augment`, each labelled state also has that
-many perturbed copies, moved by dx ~ N(0, diag(augment_position, augment_velocity)^2) in the
-tangent space, each labelled by the expert's own feedback there, u_0 + K_0 dx (K_0 from the last
-backward pass at that state) clipped to the task's action bounds: data near the states the student
-visits, at the cost of an observation each, not a plan (Mordatch et al. 2015 trained their network
-on such copies). The labels join the dataset with the observations they answer, and the student is trained on all of it:
-mean squared error, Adam, `epochs` passes in minibatches of `batch_size`, its observation normalizer
-the dataset's statistics.
+many perturbed copies, moved by dx ~ N(0, diag(augment_position, augment_velocity)^2) in the tangent
+space, each labelled by the expert's own feedback there, u_0 + K_0 dx (K_0 from the last backward
+pass at that state) clipped to the task's action bounds: data near the states the student visits, at
+the cost of an observation each, not a plan (Mordatch et al. 2015 trained their network on such
+copies). The labels join the dataset with the observations they answer, and the student is trained
+on all of it: mean squared error, Adam, `epochs` passes in minibatches of `batch_size`, its
+observation normalizer the dataset's statistics.
 
 A DAgger iteration is 2 + 2 x `expert_iterations` of the trial's iterations: the visit, the zero
 plans' rollouts (a `follow` each), then per expert iteration the linearizations (a `linearize` per
 step of each plan) and the line search (a `follow` per step size per plan, 0 among them: the plan
 itself, so no plan's cost rises); with `augment`, one more: the copies' observations (an `observe`
-per labelled state). The visit's rows carry the student's returns and tracking
-metrics, a labelling's last row the student's error on the states just labelled before it trains
-on them (what DAgger measures: how far the student's learning carries to where it goes) and its
-fit after; `best` is the student with the highest mean return of a visit, `latest` the current one.
+per labelled state). The visit's rows carry the student's returns and tracking metrics, a
+labelling's last row the student's error on the states just labelled before it trains on them (what
+DAgger measures: how far the student's learning carries to where it goes) and its fit after; `best`
+is the student with the highest mean return of a visit, `latest` the current one.
 """
 
 from __future__ import annotations
