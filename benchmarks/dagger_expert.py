@@ -30,7 +30,7 @@ from orchestrator import sweep  # noqa: E402
 from orchestrator.trials import trial_shape  # noqa: E402
 from workers.contract import wire  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
-from workers.simulation.tasks import STATE_SPEC, Task, state_size  # noqa: E402
+from workers.simulation.tasks import STATE_SPEC, Task, state_size, task_info  # noqa: E402
 
 SWEEP = Path(__file__).resolve().parents[1] / "experiments" / "walk-dagger.yaml"
 FIRST_HELD_OUT = 1_000_000  # the first of docs/tracking_results.py's held-out starts
@@ -72,7 +72,7 @@ def main() -> None:
     seeds = list(range(FIRST_HELD_OUT, FIRST_HELD_OUT + args.starts))
     with multiprocessing.get_context("spawn").Pool(min(args.starts, 2)) as pool:
         episodes = pool.map(episode, seeds)
-    max_steps = Task(sweep.load(SWEEP).trials[0].task).info.max_episode_steps
+    max_steps = task_info(sweep.load(SWEEP).trials[0].task).max_episode_steps
     for seed, (steps, simulated, seconds, bare) in zip(seeds, episodes):
         print(
             f"start {seed}: {steps} of {max_steps} control steps without a fall ({simulated:.1f} s simulated) "
