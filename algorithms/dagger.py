@@ -6,15 +6,17 @@ task with `reference_init`, each from a seeded time of the clip) and keeps every
 acted from; `states` of them, drawn without replacement, are labelled by the expert: iLQR
 (algorithms/common/lq.py) over `horizon` seconds from that state, `expert_iterations` iterations
 from the zero plan (a tracking task's reference PD targets alone), on the quadratic cost of the
-state's deviation from the task's target (a tracking task's reference state), as mpc's ilqr
-planner; the label is its plan's first action. With `augment`, each labelled state also has that
-many perturbed copies, moved by dx ~ N(0, diag(augment_position, augment_velocity)^2) in the tangent
-space, each labelled by the expert's own feedback there, u_0 + K_0 dx (K_0 from the last backward
-pass at that state) clipped to the task's action bounds: data near the states the student visits, at
-the cost of an observation each, not a plan (Mordatch et al. 2015 trained their network on such
-copies). The labels join the dataset with the observations they answer, and the student is trained
-on all of it: mean squared error, Adam, `epochs` passes in minibatches of `batch_size`, its
-observation normalizer the dataset's statistics.
+state's deviation from the task's target (a tracking task's reference state), as mpc's ilqr planner,
+but for where a tracking task's character stands and faces on the floor (`drift_cost`, 0 by
+default): the student sees the character from its root, in its heading frame, and cannot learn a
+label that steers it back to the clip's root; the label is its plan's first action. With `augment`,
+each labelled state also has that many perturbed copies, moved by dx ~ N(0, diag(augment_position,
+augment_velocity)^2) in the tangent space, each labelled by the expert's own feedback there, u_0 +
+K_0 dx (K_0 from the last backward pass at that state) clipped to the task's action bounds: data
+near the states the student visits, at the cost of an observation each, not a plan (Mordatch et al.
+2015 trained their network on such copies). The labels join the dataset with the observations they
+answer, and the student is trained on all of it: mean squared error, Adam, `epochs` passes in
+minibatches of `batch_size`, its observation normalizer the dataset's statistics.
 
 A DAgger iteration is 2 + 2 x `expert_iterations` of the trial's iterations: the visit, the zero
 plans' rollouts (a `follow` each), then per expert iteration the linearizations (a `linearize` per
@@ -55,6 +57,12 @@ class DaggerParams(BaseModel):
     horizon: float = Field(0.5, gt=0, le=30, description="seconds the expert plans ahead (at least one control step)")
     expert_iterations: int = Field(3, ge=1, le=100, description="the expert's iLQR iterations per label, from zero")
     position_cost: float = Field(1.0, ge=0, description="the expert's Q on the position tangent")
+    drift_cost: float = Field(
+        0.0,
+        ge=0,
+        description="tracking: the expert's Q on the root's horizontal translation and its turn about its vertical"
+        " axis, which the student's observation (from the root, in its heading frame) does not see",
+    )
     velocity_cost: float = Field(0.01, ge=0, description="the expert's Q on the velocities and activations")
     action_cost: float = Field(0.01, gt=0, description="the expert's R on the actions")
     line_search: int = Field(8, ge=1, le=64, description="the expert's step sizes besides 0, 1 down to 1e-3")
@@ -98,6 +106,8 @@ class Dagger:
         self.params, self.shape = params, shape
         self.horizon = max(1, round(params.horizon / shape.frame_dt))
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
+        if shape.tracked:  # the free joint's x and y, and its rotation about its own z
+            self.q[[0, 1, 5]] = params.drift_cost
         self.alphas = step_sizes(params.line_search, plan_itself=True)
         torch_seed, own_seed = np.random.SeedSequence(shape.seed).spawn(2)
         self.torch_rng = torch.Generator().manual_seed(int(torch_seed.generate_state(1)[0]))

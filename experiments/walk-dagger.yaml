@@ -1,7 +1,8 @@
 # DAgger on the walk clip: an MLP student that tracks walk with no planner, from the states it
 # visits in 10 s episodes from seeded times of the clip, each of 64 per DAgger iteration labelled by
-# 3 iLQR iterations over 0.5 s (mpc's ilqr planner's cost). 15 DAgger iterations of 8 trial
-# iterations each (the visit, then the expert's).
+# 3 iLQR iterations over 0.5 s (mpc's ilqr planner's cost, but for the root's drift over the floor,
+# which the student cannot see). 15 DAgger iterations of 8 trial iterations each (the visit, then
+# the expert's).
 name: walk-dagger
 algorithm: dagger
 task: {imitate: walk, reference_init: true, episode_seconds: 10}

@@ -12,7 +12,9 @@ import yaml
 
 from algorithms.common.interface import TrialShape
 from algorithms.dagger import Dagger, DaggerParams, _Labelling
+from orchestrator import sweep
 from orchestrator.motion import ImitateConfig, resolve
+from orchestrator.trials import trial_shape
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
 from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, run_job
@@ -179,3 +181,38 @@ def test_a_copy_s_label_is_clipped_to_the_task_s_action_bounds_as_the_expert_s_w
     assert np.abs(unbounded).max() > 3, unbounded
     bounded = labels({"act_low": np.array([-3.0]), "act_high": np.array([3.0])})
     assert np.array_equal(bounded, np.clip(unbounded, -3, 3)), (bounded, unbounded)
+
+
+def test_the_expert_labels_a_character_moved_over_the_floor_as_where_it_was_unless_drift_costs(tmp_path):
+    """The student sees the character from its own root (DeepMimic's observation), so it cannot tell a
+    character moved over the floor from where it was: with `drift_cost` 0 (the default) the expert
+    labels both alike, as the physics treats them; with a cost on the drift it steers back to the
+    clip's root, a label the student could not learn."""
+    walk = {
+        **SWEEP,
+        "task": {"imitate": "walk", "reference_init": True},
+        "policy": {"type": "mlp", "hidden": [8]},
+        "params": {"horizon": 0.1, "expert_iterations": 1},
+    }
+
+    def labels(params: dict) -> np.ndarray:  # the expert's at a start and at the start moved by (0.3, -0.2) m
+        [trial] = sweep.load(write(tmp_path, {**walk, "params": {**walk["params"], **params}})).trials
+        task = Task(trial.task)
+        task.env.reset(seed=3)
+        starts = np.empty((2, state_size(task)))
+        mujoco.mj_getState(task.env.model, task.env.data, starts[0], STATE_SPEC)
+        dx = np.zeros(2 * trial_shape(trial).state.nv)
+        dx[:2] = 0.3, -0.2
+        task.move_to(starts[0], dx)
+        mujoco.mj_getState(task.env.model, task.env.data, starts[1], STATE_SPEC)
+        expert = Dagger(trial.params, trial_shape(trial))
+        expert.labelling = _Labelling(starts=starts, obs=np.zeros((2, task.info.obs_dim)))
+        while expert.labelling is not None:
+            requests = expert.ask()
+            expert.tell([result for request in requests for result in run_job(trial.task, trial.policy, request)])
+        return expert.data_labels
+
+    free = labels({})
+    assert np.abs(free[1] - free[0]).max() < 1e-6, free
+    steered = labels({"drift_cost": 1.0})  # as position_cost
+    assert np.abs(steered[1] - steered[0]).max() > 5e-3, steered
