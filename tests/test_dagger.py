@@ -197,15 +197,15 @@ def test_the_expert_labels_a_character_moved_over_the_floor_as_where_it_was_unle
 
     def labels(params: dict) -> np.ndarray:  # the expert's at a start and at the start moved by (0.3, -0.2) m
         [trial] = sweep.load(write(tmp_path, {**walk, "params": {**walk["params"], **params}})).trials
-        task = Task(trial.task)
+        shape, task = trial_shape(trial), Task(trial.task)
         task.env.reset(seed=3)
         starts = np.empty((2, state_size(task)))
         mujoco.mj_getState(task.env.model, task.env.data, starts[0], STATE_SPEC)
-        dx = np.zeros(2 * trial_shape(trial).state.nv)
+        dx = np.zeros(2 * shape.state.nv + shape.state.na)
         dx[:2] = 0.3, -0.2
         task.move_to(starts[0], dx)
         mujoco.mj_getState(task.env.model, task.env.data, starts[1], STATE_SPEC)
-        expert = Dagger(trial.params, trial_shape(trial))
+        expert = Dagger(trial.params, shape)
         expert.labelling = _Labelling(starts=starts, obs=np.zeros((2, task.info.obs_dim)))
         while expert.labelling is not None:
             requests = expert.ask()
