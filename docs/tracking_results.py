@@ -386,11 +386,12 @@ def _dagger(runs: list[dict]) -> list[str]:
         rows = run["trials"][0]
         visits = [r for r in rows if r.get("mean_return") is not None]
         whole = np.mean(done.lengths == info.max_episode_steps)
+        fits = [r["train_loss"] for r in rows if r.get("train_loss") is not None]  # a labelling's last row
         errors = [r["label_error"] for r in rows if r.get("label_error") is not None]
         lines.append(
             f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {settings.augment} "
             f"| {rows[-1]['dataset']:,} | {info.max_episode_steps * info.frame_dt:.1f} "
-            f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {rows[-1]['train_loss']:.4f} "
+            f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {fits[-1]:.4f} "
             f"| {errors[0]:.4f}, {errors[-1]:.4f} | {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
         )
