@@ -365,7 +365,9 @@ def _dagger(runs: list[dict]) -> list[str]:
         "after its last training (its fit), and on the states of each labelling before it trained on them",
         "(how far what it learnt carries to the states it visits next), at the first labelling (the untrained",
         "student's output is near zero: about the labels' own mean square) and the last. The expert itself,",
-        "planning every step from the first of these starts, is `benchmarks/dagger_expert.py`.",
+        "planning every step from the first of these starts, is `benchmarks/dagger_expert.py`; with `--student`",
+        "it mixes a run's student into the expert's actions, which says how much nearer the expert the student",
+        "has to act before it walks (benchmarks/README.md).",
         "",
         "| sweep file | DAgger iterations | copies per state | labels | episode (s) "
         "| student: reached the end, mean length | fit | error on the next states: first, last "
