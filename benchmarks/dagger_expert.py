@@ -111,17 +111,17 @@ def main() -> None:
     def options(parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--starts", type=int, default=2, help="starts (default 2)")
         parser.add_argument("--student", type=Path, metavar="RUN", help="a dagger run whose best student to mix in")
-        parser.add_argument("--share", type=float, nargs="+", default=[0.0], metavar="W", help="the student's shares")
+        parser.add_argument("--share", type=float, nargs="+", metavar="W", help="the student's shares, with --student")
 
     args = arguments(__doc__, options)
-    if args.starts < 1:
-        print(f"--starts: at least 1, got {args.starts}", file=sys.stderr)
+    if args.starts < 1 or (args.student is None) != (args.share is None):
+        print("--starts takes 1 or more; --student and --share go together", file=sys.stderr)
         sys.exit(2)
     if args.student is not None:
         _check_student(args.student)
     figures = Figures(describe({"mujoco": mujoco.__version__, "numpy": np.__version__}))
     seeds = list(range(FIRST_HELD_OUT, FIRST_HELD_OUT + args.starts))
-    shares = args.share if args.student else [0.0]
+    shares = args.share or [0.0]
     runs = [(seed, args.student, share) for share in shares for seed in seeds]
     with multiprocessing.get_context("spawn").Pool(min(len(runs), 2)) as pool:
         episodes = pool.starmap(episode, runs)
