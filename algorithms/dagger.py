@@ -41,7 +41,14 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
-from algorithms.common.lq import Regularization, quadratic_costs, regularized_backward_pass, step_sizes, trajectory_cost
+from algorithms.common.lq import (
+    ROOT_DRIFT,
+    Regularization,
+    quadratic_costs,
+    regularized_backward_pass,
+    step_sizes,
+    trajectory_cost,
+)
 from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import WIDTH, Visit, Visited
 from workers.contract.planning import Follow, Followed, Linearize, Linearized, Observe, Observed
@@ -106,8 +113,8 @@ class Dagger:
         self.params, self.shape = params, shape
         self.horizon = max(1, round(params.horizon / shape.frame_dt))
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
-        if shape.tracked:  # the free joint's x and y, and its rotation about its own z
-            self.q[[0, 1, 5]] = params.drift_cost
+        if shape.tracked:
+            self.q[ROOT_DRIFT] = params.drift_cost
         self.alphas = step_sizes(params.line_search, plan_itself=True)
         torch_seed, own_seed = np.random.SeedSequence(shape.seed).spawn(2)
         self.torch_rng = torch.Generator().manual_seed(int(torch_seed.generate_state(1)[0]))

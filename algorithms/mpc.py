@@ -58,6 +58,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
 from algorithms.common.lq import (
+    ROOT_TRANSLATION,
     Backward,
     Regularization,
     quadratic_costs,
@@ -285,8 +286,8 @@ class IlqrMpc(_Receding):
     def __init__(self, params: MpcParams, shape: TrialShape):
         super().__init__(params, shape)
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
-        if shape.tracked:  # the character's free joint: its translation leads the position tangent
-            self.q[:3] = params.root_position_cost
+        if shape.tracked:
+            self.q[ROOT_TRANSLATION] = params.root_position_cost
         self.alphas = step_sizes(params.line_search, plan_itself=True)
         self.mu = Regularization()  # iLQG's schedule
         self.plan: _Plan | None = None

@@ -37,7 +37,7 @@ from report import Figures, arguments, describe  # noqa: E402  (benchmarks/repor
 from algorithms.dagger import Dagger, _Labelling  # noqa: E402
 from orchestrator import sweep  # noqa: E402
 from orchestrator.errors import UserError  # noqa: E402
-from orchestrator.replay import motion_job, trial_config  # noqa: E402
+from orchestrator.replay import motion_job  # noqa: E402
 from orchestrator.trials import trial_shape  # noqa: E402
 from workers.contract import wire  # noqa: E402
 from workers.contract.kinds import Record  # noqa: E402
@@ -91,13 +91,11 @@ def episode(seed: int, student: Path | None = None, share: float = 0.0) -> tuple
 
 def _check_student(run: Path) -> None:
     """A dagger run's folder, with a best student in its first trial; else exit 2 saying why."""
-    folder = run / "trials" / "c0-s0"
     try:
-        problem = None if trial_config(folder).algorithm == "dagger" else "not a dagger run"
+        config, _ = motion_job(run, "c0-s0", None, 0)  # reads and checks the trial's config and best student
+        problem = None if config.algorithm == "dagger" else "not a dagger run"
     except UserError as exc:
         problem = str(exc)
-    if problem is None and not (folder / "best_policy.npz").is_file():
-        problem = f"no best student yet ({folder / 'best_policy.npz'})"
     if problem is not None:
         print(f"--student {run}: {problem}", file=sys.stderr)
         sys.exit(2)

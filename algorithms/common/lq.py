@@ -42,6 +42,11 @@ def step_sizes(count: int, plan_itself: bool = False) -> np.ndarray:
     return np.concatenate([[0.0], sizes]) if plan_itself else sizes
 
 
+# A tracking character's free joint leads its state's tangent: x, y, z, then its rotation about its own x, y, z.
+ROOT_TRANSLATION = [0, 1, 2]
+ROOT_DRIFT = [0, 1, 5]  # where it stands on the floor and which way it faces
+
+
 def quadratic_costs(
     shape: TrialShape, position: float, velocity: float, action: float
 ) -> tuple[np.ndarray, np.ndarray]:
