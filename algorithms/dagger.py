@@ -18,6 +18,14 @@ near the states the student visits, at the cost of an observation each, not a pl
 answer, and the student is trained on all of it: mean squared error, Adam, `epochs` passes in
 minibatches of `batch_size`, its observation normalizer the dataset's statistics.
 
+With `student_cost` c the expert's cost has one more term per step, 0.5 c |u_t - s_t|^2, s_t the
+action the student would take at the plan's state x_t (guided policy search's agreement term;
+Levine and Koltun 2013, Mordatch and Todorov 2014; its follows return their observations for it).
+A humanoid's plans from nearby states end in different local optima, so the labels are rough in the
+state and a student fits their average, which no plan chose; the term has the expert choose, of its
+near-optimal plans, one the student can follow. The backward pass takes each s_t as a constant (the
+student's derivatives are not in it); the line search weighs the whole term.
+
 A DAgger iteration is 2 + 2 x `expert_iterations` of the trial's iterations: the visit, the zero
 plans' rollouts (a `follow` each), then per expert iteration the linearizations (a `linearize` per
 step of each plan) and the line search (a `follow` per step size per plan, 0 among them: the plan
@@ -72,6 +80,12 @@ class DaggerParams(BaseModel):
     )
     velocity_cost: float = Field(0.01, ge=0, description="the expert's Q on the velocities and activations")
     action_cost: float = Field(0.01, gt=0, description="the expert's R on the actions")
+    student_cost: float = Field(
+        0.0,
+        ge=0,
+        description="the expert's cost on each planned action's distance from the student's at that step's state"
+        " (guided policy search): of its near-optimal plans, it labels one the student can follow",
+    )
     line_search: int = Field(8, ge=1, le=64, description="the expert's step sizes besides 0, 1 down to 1e-3")
     augment: int = Field(0, ge=0, le=1000, description="perturbed copies of each labelled state, labelled u_0 + K_0 dx")
     augment_position: float = Field(0.02, ge=0, description="the copies' standard deviation on the position tangent")
@@ -102,6 +116,7 @@ class _Labelling:
     points: np.ndarray | None = None  # (M, H + 1, nq + nv + na)
     residuals: np.ndarray | None = None  # (M, H + 1, 2 nv + na)
     actions: np.ndarray | None = None  # (M, H, act_dim)
+    student: np.ndarray | None = None  # (M, H, act_dim): the student's actions along each plan
     gains: tuple[np.ndarray, np.ndarray] | None = None  # k (M, H, act_dim), K (M, H, act_dim, n): to search along
     regularization: np.ndarray | None = None  # (M, 2): each plan's mu and its rate
     feedback: np.ndarray | None = None  # (M, act_dim, n): the expert's K_0 at each start, for the copies
@@ -149,7 +164,7 @@ class Dagger:
         if job.moves is not None:
             return [Observe(start=s, moves=job.moves[j]) for j, s in enumerate(job.starts)]
         if job.actions is None:  # the zero plans
-            return [Follow(start=s, actions=np.zeros((H, nu))) for s in job.starts]
+            return [Follow(start=s, actions=np.zeros((H, nu)), observe=self.agrees) for s in job.starts]
         assert job.states is not None and job.points is not None
         if job.gains is None:
             return [
@@ -159,7 +174,13 @@ class Dagger:
             ]
         k, K = job.gains
         return [
-            Follow(start=s, actions=job.actions[j] + alpha * k[j], gains=K[j], states=job.points[j, :H])
+            Follow(
+                start=s,
+                actions=job.actions[j] + alpha * k[j],
+                gains=K[j],
+                states=job.points[j, :H],
+                observe=self.agrees,
+            )
             for j, s in enumerate(job.starts)
             for alpha in self.alphas
         ]
@@ -209,9 +230,11 @@ class Dagger:
         """Each plan, from the follow that rolled it out."""
         for name in ("states", "points", "residuals", "actions"):
             setattr(job, name, np.stack([getattr(f, name) for f in followed]))
+        job.student = np.stack([self._along(f) for f in followed])
 
     def _linearized(self, job: _Labelling, linear: list[Linearized]) -> Told:
-        assert job.residuals is not None and job.actions is not None and job.regularization is not None
+        assert job.residuals is not None and job.actions is not None and job.student is not None
+        assert job.regularization is not None
         M, H = len(job.starts), self.horizon
         A = np.stack([r.A for r in linear]).reshape(M, H, *linear[0].A.shape)
         B = np.stack([r.B for r in linear]).reshape(M, H, *linear[0].B.shape)
@@ -219,9 +242,8 @@ class Dagger:
         k, K = np.zeros((M, H, nu)), np.zeros((M, H, nu, n))  # past mu's bound: no step along it
         for j in range(M):
             mu = self._mu(job.regularization[j])
-            backward = regularized_backward_pass(
-                A[j], B[j], job.residuals[j], job.actions[j], self.q, self.r, self.q, mu
-            )
+            actions, r = self._effort(job.actions[j], job.student[j])
+            backward = regularized_backward_pass(A[j], B[j], job.residuals[j], actions, self.q, r, self.q, mu)
             job.regularization[j] = mu.state()
             if backward is not None:
                 k[j], K[j] = backward.k, backward.K
@@ -276,13 +298,39 @@ class Dagger:
         self.labelling = None
         return Told(metrics, ("latest",))
 
+    @property
+    def agrees(self) -> bool:
+        return self.params.student_cost > 0
+
+    def _along(self, followed: Followed) -> np.ndarray:
+        """The student's actions at a followed plan's states (zeros where they do not count)."""
+        return self._act(followed.obs[:-1]) if self.agrees else np.zeros_like(followed.actions)
+
     def _cost(self, followed: Followed) -> float:
-        return trajectory_cost(followed.residuals, followed.actions, self.q, self.r, self.q)
+        return self._plan_cost(followed.residuals, followed.actions, self._along(followed))
+
+    def _plan_cost(self, residuals: np.ndarray, actions: np.ndarray, student: np.ndarray) -> float:
+        agreement = 0.5 * self.params.student_cost * float(np.sum((actions - student) ** 2))
+        return trajectory_cost(residuals, actions, self.q, self.r, self.q) + agreement
+
+    def _effort(self, actions: np.ndarray, student: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A plan's actions and their weights as the backward pass takes them: with `student_cost` c,
+        each step's 0.5 r u^2 + 0.5 c (u - s)^2 is 0.5 (r + c) (u - c s / (r + c))^2 and a constant."""
+        c = self.params.student_cost
+        return actions - c * student / (self.r + c), self.r + c
 
     def _mu(self, state: np.ndarray) -> Regularization:
         mu = Regularization()  # iLQG's schedule, as mpc's ilqr planner
         mu.load(list(state))
         return mu
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        """The student's actions, as its workers apply them."""
+        with torch.no_grad():
+            actions = self.student(torch.from_numpy((obs - self.obs_mean) / self.obs_std)).numpy()
+        if self.shape.act_low is None or self.shape.act_high is None:
+            return actions
+        return np.clip(actions, self.shape.act_low, self.shape.act_high)
 
     def _error(self, obs: np.ndarray, labels: np.ndarray) -> float:
         """The student's mean squared error on labelled states (DAgger's measure of how far what it
@@ -313,9 +361,9 @@ class Dagger:
     def _metrics(
         self, episodes: int, env_steps: int, job: _Labelling, loss: float | None = None, error: float | None = None
     ) -> DaggerMetrics:
-        assert job.residuals is not None and job.actions is not None
+        assert job.residuals is not None and job.actions is not None and job.student is not None
         label_cost = float(
-            np.mean([trajectory_cost(r, a, self.q, self.r, self.q) for r, a in zip(job.residuals, job.actions)])
+            np.mean([self._plan_cost(r, a, s) for r, a, s in zip(job.residuals, job.actions, job.student)])
         )
         return DaggerMetrics(
             episodes=episodes,
@@ -375,6 +423,8 @@ class Dagger:
         job = state["labelling"]
         if job is not None:
             gains = job.pop("gains")
+            # a checkpoint from before student_cost, which was then 0: the student's actions do not count
+            job.setdefault("student", None if job["actions"] is None else np.zeros_like(job["actions"]))
             job = _Labelling(**job, gains=None if gains is None else (gains[0], gains[1]))
         self.labelling = job
         self.tracked = bool(state["tracked"])

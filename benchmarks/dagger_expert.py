@@ -53,7 +53,8 @@ def episode(seed: int, student: Path | None = None, share: float = 0.0) -> tuple
     start `seed` draws: control steps without a fall, the simulated seconds they last, the seconds
     the expert took, the seconds the task's own step takes for as many, and the student's mean
     squared difference from the expert (nan without one)."""
-    [trial] = sweep.load(_sweep(student), ["params.states=1", "params.augment=0"]).trials  # label one state by its plan
+    # the expert alone labels one state by its plan
+    [trial] = sweep.load(_sweep(student), ["params.states=1", "params.augment=0", "params.student_cost=0"]).trials
     spec, policy, shape = trial.task, trial.policy, trial_shape(trial)
     expert = Dagger(trial.params, shape)
     runner, task = JobRunner("bench"), Task(spec)

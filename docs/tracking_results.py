@@ -367,12 +367,14 @@ def _dagger(runs: list[dict]) -> list[str]:
         "student's output is near zero: about the labels' own mean square) and the last. The expert itself,",
         "planning every step from the first of these starts, is `benchmarks/dagger_expert.py`; with `--student`",
         "it mixes a run's student into the expert's actions, which says how much nearer the expert the student",
-        "has to act before it walks (benchmarks/README.md).",
+        "has to act before it walks (benchmarks/README.md). With a `student_cost` the expert labels, of its",
+        "near-optimal plans, one near what the student would do along it (guided policy search's agreement",
+        "term), so the student's errors on those labels are not comparable with the others'.",
         "",
-        "| sweep file | DAgger iterations | copies per state | labels | episode (s) "
+        "| sweep file | DAgger iterations | copies per state | student cost | labels | episode (s) "
         "| student: reached the end, mean length | fit | error on the next states: first, last "
         "| env steps of training | wall time |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -392,7 +394,7 @@ def _dagger(runs: list[dict]) -> list[str]:
         errors = [r["label_error"] for r in rows if r.get("label_error") is not None]
         lines.append(
             f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {settings.augment} "
-            f"| {rows[-1]['dataset']:,} | {info.max_episode_steps * info.frame_dt:.1f} "
+            f"| {settings.student_cost:g} | {rows[-1]['dataset']:,} | {info.max_episode_steps * info.frame_dt:.1f} "
             f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {fits[-1]:.4f} "
             f"| {errors[0]:.4f}, {errors[-1]:.4f} | {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"

@@ -8,6 +8,7 @@ import dataclasses
 
 import mujoco
 import numpy as np
+import torch
 import yaml
 
 from algorithms.common.interface import TrialShape
@@ -19,7 +20,7 @@ from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
 from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, run_job
 from workers.contract.kinds import Visit, Visited
-from workers.contract.planning import Observe, Observed
+from workers.contract.planning import Follow, Followed, Observe, Observed
 from workers.contract.policies import num_params
 from workers.contract.policies.base import StateSize
 from workers.contract.policies.linear import LinearPolicy
@@ -64,8 +65,9 @@ def test_perturbed_copies_of_each_labelled_state_join_the_dataset_and_the_studen
 
 
 def test_dagger_gives_the_same_numbers_on_one_worker_and_on_two_killed_and_resumed(tmp_path):
-    # the second kill after iteration 8, the expert's last: the copies' observations are pending
-    sweep = {**SWEEP, "params": {**SWEEP["params"], "augment": 2}, "budget": {"iterations": 12}}
+    # the second kill after iteration 8, the expert's last: the copies' observations are pending; the
+    # expert's plans weigh the student's actions along them
+    sweep = {**SWEEP, "params": {**SWEEP["params"], "augment": 2, "student_cost": 0.1}, "budget": {"iterations": 12}}
     _same_after_kill_9_on_two_workers_as_on_one(tmp_path, {**sweep, "checkpoint": {"every": 1}}, second_kill=8)
 
 
@@ -91,6 +93,26 @@ def test_an_observe_job_gives_the_observation_the_task_gives_at_the_moved_state(
     np.testing.assert_array_equal(observed.obs[0], obs)
     np.testing.assert_allclose(observed.obs[1][0], obs[0] + 0.1)  # the root's height comes first
     np.testing.assert_allclose(observed.obs[1][1:], obs[1:], atol=1e-9)  # the rest is relative to the root
+
+
+def test_a_follow_asked_to_observe_gives_the_observation_at_each_state_it_passed():
+    """The student's view of each state of a plan, for student_cost: what an observe job at the
+    state gives; unasked, none."""
+    walk = resolve(ImitateConfig(**WALK))
+    humanoid, policy = Task(walk), MlpPolicy(hidden=[4])
+    humanoid.reference.reset(seed=0)
+    start = np.empty(state_size(humanoid))
+    mujoco.mj_getState(humanoid.env.model, humanoid.env.data, start, STATE_SPEC)
+    actions = 0.1 * np.random.default_rng(0).standard_normal((5, humanoid.info.act_dim))
+    [plain] = run_job(walk, policy, Follow(start=start, actions=actions))
+    [followed] = run_job(walk, policy, Follow(start=start, actions=actions, observe=True))
+    assert isinstance(plain, Followed) and isinstance(followed, Followed)
+    assert plain.obs.shape == (0, 0) and followed.obs.shape == (6, humanoid.info.obs_dim)
+    np.testing.assert_array_equal(followed.states, plain.states)
+    zero = np.zeros((1, 2 * humanoid.info.state.nv + humanoid.info.state.na))
+    for state, obs in zip(followed.states, followed.obs):
+        [observed] = run_job(walk, policy, Observe(start=state, moves=zero))
+        np.testing.assert_allclose(observed.obs[0], obs, atol=1e-9)
 
 
 def test_a_visit_keeps_every_kth_state_the_policy_acted_from_with_its_observation():
@@ -216,3 +238,58 @@ def test_the_expert_labels_a_character_moved_over_the_floor_as_where_it_was_unle
     assert np.abs(free[1] - free[0]).max() < 1e-6, free
     steered = labels({"drift_cost": 1.0})  # as position_cost
     assert np.abs(steered[1] - steered[0]).max() > 5e-3, steered
+
+
+def test_student_cost_pulls_the_expert_s_plans_toward_the_student_s_actions_the_more_it_costs():
+    """Guided policy search's agreement term: a cost on each planned action's distance from what the
+    student would do at that step's state. Of near-optimal plans the expert then labels one nearer the
+    student, one it can follow; at 0 the plans are the expert's alone. This student acts 0.5
+    everywhere."""
+    policy = MlpPolicy(hidden=[32, 32])
+    shape = TrialShape(4, 1, policy, num_params(policy, 4, 1), 0, None, None, None, 0.04, StateSize(2, 2, 0))
+    task = Task("InvertedPendulum-v5")
+    starts = np.empty((4, state_size(task)))
+    for seed, start in enumerate(starts):
+        task.env.reset(seed=seed)
+        mujoco.mj_getState(task.env.model, task.env.data, start, STATE_SPEC)
+
+    def plans(cost: float) -> np.ndarray:
+        expert = Dagger(DaggerParams(**{**SWEEP["params"], "student_cost": cost}), shape)
+        last = expert.student[-1]
+        assert isinstance(last, torch.nn.Linear)
+        with torch.no_grad():
+            last.weight.zero_()
+            last.bias.fill_(0.5)
+        expert.labelling = job = _Labelling(starts=starts, obs=np.zeros((4, 4)))
+        while expert.labelling is not None:
+            requests = expert.ask()
+            expert.tell([result for request in requests for result in run_job("InvertedPendulum-v5", policy, request)])
+        assert job.actions is not None and np.array_equal(expert.data_labels, job.actions[:, 0])
+        return job.actions
+
+    distances = [float(np.abs(plans(cost) - 0.5).mean()) for cost in (0.0, 0.1, 10.0)]
+    assert distances[0] > distances[1] > distances[2], distances
+    assert distances[2] < 0.6 * distances[0], distances
+
+
+def test_a_checkpoint_from_before_student_cost_resumes_mid_labelling_with_the_same_labels():
+    """Such a checkpoint's labelling has no student actions; student_cost was then 0, so they do not
+    count, and the run goes on as it would have."""
+    policy = MlpPolicy(hidden=[32, 32])
+    shape = TrialShape(4, 1, policy, num_params(policy, 4, 1), 0, None, None, None, 0.04, StateSize(2, 2, 0))
+    params = DaggerParams(**{**SWEEP["params"], "states": 4})
+
+    def labelled(dagger: Dagger) -> np.ndarray:
+        while not len(dagger.data_labels):
+            requests = dagger.ask()
+            dagger.tell([result for request in requests for result in run_job("InvertedPendulum-v5", policy, request)])
+        return dagger.data_labels
+
+    dagger = Dagger(params, shape)
+    while dagger.labelling is None or dagger.labelling.actions is None:  # the visit, the zero plans
+        dagger.tell([result for request in dagger.ask() for result in run_job("InvertedPendulum-v5", policy, request)])
+    old = dagger.state_dict()
+    del old["labelling"]["student"]
+    resumed = Dagger(params, shape)
+    resumed.load_state_dict(old)
+    assert np.array_equal(labelled(resumed), labelled(dagger))

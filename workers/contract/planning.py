@@ -140,8 +140,8 @@ class Followed(Result):
     """A trajectory followed: the states it passed through (MuJoCo's integration state, to start
     linearizations from, and (qpos, qvel, act)), the actions applied, each state less its target in
     the tangent space (what iLQR's costs weigh), each step's reward, where the episode would have
-    ended and whether by a termination, whether the physics diverged, and on a tracking task the
-    tracking row of each step."""
+    ended and whether by a termination, whether the physics diverged, on a tracking task the
+    tracking row of each step, and if asked the task's observation at each state."""
 
     states: Matrix  # (steps + 1, integration state) from the start on
     points: Matrix  # (steps + 1, nq + nv + na)
@@ -152,6 +152,7 @@ class Followed(Result):
     terminated: bool  # that end was a termination (a fall), not a time limit or the clip's end
     diverged: bool  # the physics failed: the rows after it repeat the last finite state
     tracking: Matrix  # (steps or 0, WIDTH)
+    obs: Matrix = Field(default_factory=lambda: np.zeros((0, 0)))  # (steps + 1, obs_dim), or none unasked
 
     @model_validator(mode="after")
     def _consistent(self) -> Followed:
@@ -161,7 +162,9 @@ class Followed(Result):
         if self.rewards.shape != (steps,) or self.length > steps:
             raise ValueError(f"{steps} rewards, and a length of at most {steps}")
         check_tracking(self.tracking, (steps, 0), "tracking")
-        if not all_finite(self.states, self.points, self.actions, self.residuals, self.rewards):
+        if len(self.obs) not in (0, steps + 1):
+            raise ValueError(f"{steps + 1} observations, or none")
+        if not all_finite(self.states, self.points, self.actions, self.residuals, self.rewards, self.obs):
             raise ValueError("a followed trajectory's numbers must be finite")
         return self
 
@@ -174,7 +177,8 @@ class Follow(Request):
     """iLQR's rollout: from physics state `start` (empty: the task's reset from `seed`, a tracking
     task's clip start), apply actions[t] + gains[t] @ (x_t - states[t]) at step t, clipped to the
     action bounds (no gains: the actions as they are), and keep going past a termination (its
-    quadratic costs judge the whole trajectory)."""
+    quadratic costs judge the whole trajectory); with `observe`, return what a policy would see at
+    each state."""
 
     KIND: ClassVar[str] = "follow"
     RESULT: ClassVar[type[Result]] = Followed
@@ -184,6 +188,7 @@ class Follow(Request):
     actions: Matrix  # (steps, act_dim)
     gains: Tensor3 = Field(default_factory=lambda: np.zeros((0, 0, 0)))  # (steps, act_dim, 2 nv + na), or none
     states: Matrix = Field(default_factory=lambda: np.zeros((0, 0)))  # (steps, nq + nv + na): what the gains act around
+    observe: bool = False
 
     @model_validator(mode="after")
     def _consistent(self) -> Follow:
@@ -204,7 +209,9 @@ class Follow(Request):
 
     def answered_by(self, result: Result) -> str | None:
         assert isinstance(result, Followed)
-        return None if result.actions.shape == self.actions.shape else f"actions {result.actions.shape}"
+        if result.actions.shape != self.actions.shape:
+            return f"actions {result.actions.shape}"
+        return None if (len(result.obs) > 0) == self.observe else f"{len(result.obs)} observations"
 
 
 class Observed(Result):

@@ -29,6 +29,7 @@ def follow(task: Task, request: Follow) -> Followed:
     actions = np.empty_like(request.actions)
     tracking = np.zeros((steps if reference is not None else 0, WIDTH))
     rewards = np.zeros(steps)
+    observed = [task.observe()] if request.observe else []
     ended: tuple[int, bool] | None = None  # the step that ended the episode, and whether it fell
     diverged = False
 
@@ -43,12 +44,13 @@ def follow(task: Task, request: Follow) -> Followed:
         if len(request.gains):
             action = action + request.gains[t] @ task.deviation_from(request.states[t])
         actions[t] = np.clip(action, info.act_low, info.act_high)
-        _, r, terminated, truncated, _ = task.step(actions[t])
+        obs, r, terminated, truncated, _ = task.step(actions[t])
         if not np.isfinite(data.qpos).all() or not np.isfinite(data.qvel).all():
             # the rest stays where the trajectory was last finite, a fall; its cost is infinite
             diverged, ended = True, ended or (t + 1, True)
             for rows in (states, points, residuals, actions):
                 rows[t + 1 :] = rows[t]
+            observed += observed[-1:] * (steps - t)
             break
         if reference is not None:
             tracking[t] = reference.tracking
@@ -56,6 +58,8 @@ def follow(task: Task, request: Follow) -> Followed:
         if ended is None and (terminated or truncated):
             ended = (t + 1, bool(terminated))
         measure(t + 1)
+        if request.observe:
+            observed.append(obs)
     length, fell = ended or (steps, False)
     return Followed(
         states=states,
@@ -67,4 +71,5 @@ def follow(task: Task, request: Follow) -> Followed:
         terminated=fell,
         diverged=diverged,
         tracking=tracking,
+        obs=np.array(observed) if observed else np.zeros((0, 0)),
     )
