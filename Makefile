@@ -24,7 +24,7 @@ test: $(STAMP)
 # Each benchmark also writes its figures to $(RESULTS); plots.py draws docs/performance.md's plots from them.
 RESULTS := benchmarks/results
 BENCHMARKS := dispatch_rtt soak scale cma_throughput ppo_throughput lean_step checkpoint_cost dashboard_cost \
-	wire_cost imitate_step secure_cost mpc_speed dagger_expert ars_reference ppo_reference
+	wire_cost imitate_step secure_cost mpc_speed dagger_expert dagger_labels ars_reference ppo_reference
 
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -c $(LOCK) -e '.[dev,docs,bench]'

@@ -67,11 +67,7 @@ def episode(seed: int, student: Path | None = None, share: float = 0.0) -> tuple
     started, steps = time.perf_counter(), 0
     while steps < task.info.max_episode_steps:
         mujoco.mj_getState(task.env.model, task.env.data, state, STATE_SPEC)
-        expert.labelling = _Labelling(starts=state[None].copy(), obs=obs[None])  # label this state alone
-        while expert.labelling is not None:
-            requests = expert.ask()
-            jobs = [wire.Job(job_id="bench", task=spec, policy=policy, requests=(q,)) for q in requests]
-            expert.tell([result for job in jobs for result in runner.run(job).results])
+        label(expert, runner, trial, state, obs)
         action = np.clip(expert.data_labels[-1], shape.act_low, shape.act_high)
         if student is not None:
             own = learnt(obs)
@@ -88,6 +84,17 @@ def episode(seed: int, student: Path | None = None, share: float = 0.0) -> tuple
         task.step(zero)
     difference = float(np.mean(differences)) if differences else float("nan")
     return steps, steps * shape.frame_dt, seconds, time.perf_counter() - started, difference
+
+
+def label(expert: Dagger, runner: JobRunner, trial: sweep.TrialSpec, state: np.ndarray, obs: np.ndarray) -> _Labelling:
+    """The expert's labelling of physics state `state` alone (where the student sees `obs`), its jobs
+    run here; the label joins the expert's dataset."""
+    job = expert.labelling = _Labelling(starts=state[None].copy(), obs=obs[None])
+    while expert.labelling is not None:
+        requests = expert.ask()
+        jobs = [wire.Job(job_id="bench", task=trial.task, policy=trial.policy, requests=(q,)) for q in requests]
+        expert.tell([result for job in jobs for result in runner.run(job).results])
+    return job
 
 
 def _check_student(run: Path) -> None:
