@@ -28,8 +28,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algorithms.dagger import DaggerParams  # noqa: E402
 from algorithms.mpc import MpcParams  # noqa: E402
 from docs import sections  # noqa: E402
+from docs.phase_alone import NEIGHBOURS, phase_alone_error  # noqa: E402
 from docs.results import read_run  # noqa: E402
-from orchestrator import motion  # noqa: E402
+from orchestrator import checkpoints, motion  # noqa: E402
 from orchestrator.replay import trial_config  # noqa: E402
 from orchestrator.sweep_schema import TrialConfig  # noqa: E402
 from workers.contract import wire  # noqa: E402
@@ -369,12 +370,15 @@ def _dagger(runs: list[dict]) -> list[str]:
         "it mixes a run's student into the expert's actions, which says how much nearer the expert the student",
         "has to act before it walks (benchmarks/README.md). With a `student_cost` the expert labels, of its",
         "near-optimal plans, one near what the student would do along it (guided policy search's agreement",
-        "term), so the student's errors on those labels are not comparable with the others'.",
+        "term), so the student's errors on those labels are not comparable with the others'. Beside the last",
+        "error, that of a predictor that knows only the clip's phase: each of those states' label guessed as the",
+        f"mean of the {NEIGHBOURS} earlier labels nearest it in phase (from the run's last checkpoint's dataset). A",
+        "student no better than that has learnt nothing of how the labels depend on where the character is.",
         "",
         "| sweep file | DAgger iterations | copies per state | student cost | labels | episode (s) "
         "| student: reached the end, mean length | fit | error on the next states: first, last "
-        "| env steps of training | wall time |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| the phase alone's error on the last | env steps of training | wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -396,10 +400,21 @@ def _dagger(runs: list[dict]) -> list[str]:
             f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {settings.augment} "
             f"| {settings.student_cost:g} | {rows[-1]['dataset']:,} | {info.max_episode_steps * info.frame_dt:.1f} "
             f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {fits[-1]:.4f} "
-            f"| {errors[0]:.4f}, {errors[-1]:.4f} | {rows[-1]['env_steps']:,} "
+            f"| {errors[0]:.4f}, {errors[-1]:.4f} | {_phase_alone(folder, visits[-1], settings):.4f} "
+            f"| {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
         )
     return [*lines, ""]
+
+
+def _phase_alone(folder: Path, visit: dict, settings: DaggerParams) -> float:
+    """The phase alone's error on the states the last labelling labelled, from the run's last
+    checkpoint (written at its end)."""
+    *_, newest = sorted((folder / "checkpoints").glob("*.ckpt"))
+    _, state = checkpoints.decode(newest.read_bytes())
+    obs, labels = state["algorithm"]["data"]
+    earlier = visit["dataset"]  # the dataset before the last labelling: its states, then their copies
+    return phase_alone_error(obs, labels, earlier, (len(obs) - earlier) // (1 + settings.augment))
 
 
 def _ppo(run: dict, out: Path) -> list[str]:

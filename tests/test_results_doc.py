@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from docs import sections
+from docs.phase_alone import phase_alone_error
 from tests.conftest import ROOT
 
 
@@ -59,3 +62,18 @@ def test_a_remade_section_keeps_the_rows_and_pictures_of_the_sweeps_it_does_not_
     ]
     assert merged.index("![c](c.png)") < merged.index("![a](a.png)")
     assert with_kept_rows("", new, {"b", "c"}) == new
+
+
+def test_the_phase_alone_guesses_labels_that_follow_the_phase_and_not_those_that_follow_the_state():
+    """docs/tracking.md's yardstick for a DAgger student: labels that are a function of the clip's phase
+    (the observation's last two entries) are guessed from the earlier rows nearest in phase; labels that
+    follow the rest of the state are not, and cost their whole variance."""
+    rng = np.random.default_rng(0)
+    phase, state = rng.uniform(0, 2 * np.pi, 500), rng.standard_normal((500, 3))
+    obs = np.c_[state, np.sin(phase), np.cos(phase)]
+    by_phase = np.c_[np.sin(phase), np.cos(2 * phase)]
+    assert phase_alone_error(obs, by_phase, 300, 100) < 0.01
+    assert 0.9 < phase_alone_error(obs, state[:, :2], 300, 100) < 1.3
+    copies = by_phase.copy()
+    copies[400:] = 100.0  # rows after those guessed (the last labelling's copies) play no part
+    assert phase_alone_error(obs, copies, 300, 100) == phase_alone_error(obs, by_phase, 300, 100)
