@@ -1,4 +1,5 @@
-"""docs/results.md and docs/tracking.md are made of sections that their scripts remake one input at a time."""
+"""docs/results.md and docs/tracking.md are made of sections that their scripts remake one input at a time;
+docs/tracking.md's DAgger table measures its students against what the clip's phase alone predicts."""
 
 from __future__ import annotations
 
