@@ -97,15 +97,16 @@ def label(expert: Dagger, runner: JobRunner, trial: sweep.TrialSpec, state: np.n
     return job
 
 
-def _check_student(run: Path) -> None:
-    """A dagger run's folder, with a best student in its first trial; else exit 2 saying why."""
+def check_student(run: Path, argument: str) -> None:
+    """A dagger run's folder, with a best student in its first trial; else exit 2 saying why, naming
+    the command line's `argument` that gave it."""
     try:
         config, _ = motion_job(run, "c0-s0", None, 0)  # reads and checks the trial's config and best student
         problem = None if config.algorithm == "dagger" else "not a dagger run"
     except UserError as exc:
         problem = str(exc)
     if problem is not None:
-        print(f"--student {run}: {problem}", file=sys.stderr)
+        print(f"{argument} {run}: {problem}", file=sys.stderr)
         sys.exit(2)
 
 
@@ -124,7 +125,7 @@ def main() -> None:
         print("--starts takes 1 or more; --student and --share go together", file=sys.stderr)
         sys.exit(2)
     if args.student is not None:
-        _check_student(args.student)
+        check_student(args.student, "--student")
     figures = Figures(describe({"mujoco": mujoco.__version__, "numpy": np.__version__}))
     seeds = list(range(FIRST_HELD_OUT, FIRST_HELD_OUT + args.starts))
     shares = args.share or [0.0]
