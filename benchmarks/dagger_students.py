@@ -37,12 +37,12 @@ from dagger_expert import FIRST_HELD_OUT, check_student  # noqa: E402  (beside t
 from report import Figures, arguments, describe  # noqa: E402  (benchmarks/report.py, beside this script)
 
 from algorithms.dagger import Dagger  # noqa: E402
-from docs.phase_alone import phase_alone_error  # noqa: E402
-from orchestrator import checkpoints, sweep  # noqa: E402
+from docs.phase_alone import last_labelling, phase_alone_error  # noqa: E402
+from orchestrator import sweep  # noqa: E402
+from orchestrator.replay import motion_job  # noqa: E402
 from orchestrator.trials import trial_shape  # noqa: E402
 from workers.contract import wire  # noqa: E402
-from workers.contract.kinds import Evaluate, Evaluated  # noqa: E402
-from workers.contract.policies import layout  # noqa: E402
+from workers.contract.kinds import Evaluate, Evaluated, Record  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
 from workers.simulation.tasks import task_info  # noqa: E402
 
@@ -50,18 +50,15 @@ TRIAL = Path("trials") / "c0-s0"
 
 
 class Labels:
-    """A dagger run's dataset from its last checkpoint (written at its end), and where in it the
-    run's last labelling's states lie (their copies follow them)."""
+    """A dagger run's dataset from its last checkpoint, and where in it the run's last labelling's
+    states lie (their copies follow them)."""
 
     def __init__(self, run: Path):
-        *_, newest = sorted((run / TRIAL / "checkpoints").glob("*.ckpt"))
-        _, state = checkpoints.decode(newest.read_bytes())
-        self.obs, self.labels = state["algorithm"]["data"]
         rows = [json.loads(line) for line in (run / TRIAL / "metrics.jsonl").read_text().splitlines()]
         # the last visit's row holds the dataset's size before the last labelling
         self.earlier = [r for r in rows if r.get("mean_return") is not None][-1]["dataset"]
         [trial] = sweep.load(run / "sweep.yaml").trials
-        self.labelled = (len(self.obs) - self.earlier) // (1 + trial.params.augment)
+        self.obs, self.labels, self.labelled = last_labelling(run / TRIAL, self.earlier, trial.params.augment)
 
 
 def student(run: Path, hidden: list[int], epochs: int, starts: int) -> tuple[float, float, np.ndarray, int]:
@@ -90,12 +87,9 @@ def _trained(run: Path, overrides: list[str], obs: np.ndarray, labels: np.ndarra
 
 def own(run: Path, starts: int) -> tuple[np.ndarray, int]:
     """The run's best student's lengths from the held-out starts, and the episode's limit."""
-    [trial] = sweep.load(run / "sweep.yaml").trials
-    shape = trial_shape(trial)
-    with np.load(run / TRIAL / "best_policy.npz") as saved:
-        names = [name for name, _ in layout(trial.policy, shape.obs_dim, shape.act_dim)]
-        params = np.concatenate([saved[name].ravel() for name in names])
-        return _walk(run, [], params, saved["obs_mean"], saved["obs_std"], starts)
+    [saved] = motion_job(run, TRIAL.name, None, 0)[1].requests  # its params and normalizer, checked
+    assert isinstance(saved, Record)
+    return _walk(run, [], saved.params, saved.obs_mean, saved.obs_std, starts)
 
 
 def _walk(run: Path, overrides: list[str], params: np.ndarray, mean: np.ndarray, std: np.ndarray, starts: int):

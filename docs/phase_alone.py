@@ -5,9 +5,23 @@ the mean label at their phase has learnt nothing of how they depend on where the
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from orchestrator import checkpoints
+
 NEIGHBOURS = 20  # the earlier labels a guess averages
+
+
+def last_labelling(folder: Path, earlier: int, augment: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """A dagger trial's observations and labels, from its last checkpoint (written at its end), and
+    how many states its last labelling labelled: the rows from `earlier` (the dataset's size before
+    it), each state's `augment` copies following those states."""
+    *_, newest = sorted((folder / "checkpoints").glob("*.ckpt"))
+    _, state = checkpoints.decode(newest.read_bytes())
+    obs, labels = state["algorithm"]["data"]
+    return obs, labels, (len(obs) - earlier) // (1 + augment)
 
 
 def phase_alone_error(obs: np.ndarray, labels: np.ndarray, earlier: int, labelled: int) -> float:

@@ -28,9 +28,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algorithms.dagger import DaggerParams  # noqa: E402
 from algorithms.mpc import MpcParams  # noqa: E402
 from docs import sections  # noqa: E402
-from docs.phase_alone import NEIGHBOURS, phase_alone_error  # noqa: E402
+from docs.phase_alone import NEIGHBOURS, last_labelling, phase_alone_error  # noqa: E402
 from docs.results import read_run  # noqa: E402
-from orchestrator import checkpoints, motion  # noqa: E402
+from orchestrator import motion  # noqa: E402
 from orchestrator.replay import trial_config  # noqa: E402
 from orchestrator.sweep_schema import TrialConfig  # noqa: E402
 from workers.contract import wire  # noqa: E402
@@ -410,11 +410,9 @@ def _dagger(runs: list[dict]) -> list[str]:
 def _phase_alone(folder: Path, visit: dict, settings: DaggerParams) -> float:
     """The phase alone's error on the states the last labelling labelled, from the run's last
     checkpoint (written at its end)."""
-    *_, newest = sorted((folder / "checkpoints").glob("*.ckpt"))
-    _, state = checkpoints.decode(newest.read_bytes())
-    obs, labels = state["algorithm"]["data"]
-    earlier = visit["dataset"]  # the dataset before the last labelling: its states, then their copies
-    return phase_alone_error(obs, labels, earlier, (len(obs) - earlier) // (1 + settings.augment))
+    earlier = visit["dataset"]  # the dataset before the last labelling
+    obs, labels, labelled = last_labelling(folder, earlier, settings.augment)
+    return phase_alone_error(obs, labels, earlier, labelled)
 
 
 def _ppo(run: dict, out: Path) -> list[str]:
