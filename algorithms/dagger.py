@@ -16,7 +16,10 @@ K_0 dx (K_0 from the last backward pass at that state) clipped to the task's act
 near the states the student visits, at the cost of an observation each, not a plan (Mordatch et al.
 2015 trained their network on such copies). The labels join the dataset with the observations they
 answer, and the student is trained on all of it: mean squared error, Adam, `epochs` passes in
-minibatches of `batch_size`, its observation normalizer the dataset's statistics.
+minibatches of `batch_size`, its observation normalizer the dataset's statistics. With `policy.init`
+(a trial folder the coordinator reads: TrialShape.initial) the student starts as that trial's best
+policy of the same layers, PPO's walker say, and keeps its normalizer and observation clip, which its
+layers learnt with: from its first visit it goes where a policy that already walks goes.
 
 With `student_cost` c the expert's cost has one more term per step, 0.5 c |u_t - s_t|^2, s_t the
 action the student would take at the plan's state x_t (guided policy search's agreement term;
@@ -60,7 +63,7 @@ from algorithms.common.lq import (
 from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import WIDTH, Visit, Visited
 from workers.contract.planning import Follow, Followed, Linearize, Linearized, Observe, Observed
-from workers.contract.policies import layout, pack
+from workers.contract.policies import layout, pack, unflatten
 from workers.contract.wire import Request, Result
 
 
@@ -144,9 +147,12 @@ class Dagger:
             torch.nn.init.orthogonal_(linear.weight, 2**0.5, generator=self.torch_rng)
             torch.nn.init.zeros_(linear.bias)
         torch.nn.init.orthogonal_(linears[-1].weight, 0.01, generator=self.torch_rng)  # near zero: PD alone
+        self.obs_mean, self.obs_std = np.zeros(shape.obs_dim), np.ones(shape.obs_dim)
+        self.obs_clip = 0.0
+        if shape.initial is not None:
+            self._start_from(shape.initial, linears)
         self.optimizer = torch.optim.Adam(self.student.parameters(), lr=params.lr)
         self.data_obs, self.data_labels = np.zeros((0, shape.obs_dim)), np.zeros((0, shape.act_dim))
-        self.obs_mean, self.obs_std = np.zeros(shape.obs_dim), np.ones(shape.obs_dim)
         self.labelling: _Labelling | None = None
         self.tracked = False
         self.best_policy: Policy | None = None
@@ -158,7 +164,14 @@ class Dagger:
         if job is None:
             seeds = self.rng.integers(0, 2**31, size=p.episodes, dtype=np.int64)
             return [
-                Visit(params=self._flat(), obs_mean=self.obs_mean, obs_std=self.obs_std, seeds=seeds, every=p.every)
+                Visit(
+                    params=self._flat(),
+                    obs_mean=self.obs_mean,
+                    obs_std=self.obs_std,
+                    obs_clip=self.obs_clip,
+                    seeds=seeds,
+                    every=p.every,
+                )
             ]
         H, nu = self.horizon, self.shape.act_dim
         if job.moves is not None:
@@ -324,10 +337,14 @@ class Dagger:
         mu.load(list(state))
         return mu
 
+    def _normalized(self, obs: np.ndarray) -> torch.Tensor:
+        x = (obs - self.obs_mean) / self.obs_std
+        return torch.from_numpy(np.clip(x, -self.obs_clip, self.obs_clip) if self.obs_clip else x)
+
     def _act(self, obs: np.ndarray) -> np.ndarray:
         """The student's actions, as its workers apply them."""
         with torch.no_grad():
-            actions = self.student(torch.from_numpy((obs - self.obs_mean) / self.obs_std)).numpy()
+            actions = self.student(self._normalized(obs)).numpy()
         if self.shape.act_low is None or self.shape.act_high is None:
             return actions
         return np.clip(actions, self.shape.act_low, self.shape.act_high)
@@ -336,16 +353,17 @@ class Dagger:
         """The student's mean squared error on labelled states (DAgger's measure of how far what it
         learnt carries to the states it visits next: its train loss says how well it fits the old)."""
         with torch.no_grad():
-            predicted = self.student(torch.from_numpy((obs - self.obs_mean) / self.obs_std))
+            predicted = self.student(self._normalized(obs))
         return float(torch.nn.functional.mse_loss(predicted, torch.from_numpy(labels)))
 
     def _train(self) -> float:
         """Fit the student to the whole dataset; its mean squared error over the last epoch."""
         p = self.params
-        self.obs_mean = self.data_obs.mean(axis=0)
-        std = self.data_obs.std(axis=0)
-        self.obs_std = np.where(std < 1e-8, 1.0, std)
-        x = torch.from_numpy((self.data_obs - self.obs_mean) / self.obs_std)
+        if self.shape.initial is None:  # a student from `policy.init` keeps the normalizer its layers learnt with
+            self.obs_mean = self.data_obs.mean(axis=0)
+            std = self.data_obs.std(axis=0)
+            self.obs_std = np.where(std < 1e-8, 1.0, std)
+        x = self._normalized(self.data_obs)
         y = torch.from_numpy(self.data_labels)
         total = 0.0
         for _ in range(p.epochs):
@@ -387,9 +405,20 @@ class Dagger:
         names = [name for name, _ in layout(spec, shape.obs_dim, shape.act_dim)]
         return pack(spec, shape.obs_dim, shape.act_dim, dict(zip(names, tensors)))
 
+    def _start_from(self, initial: Policy, linears: list[torch.nn.Linear]) -> None:
+        """The student as `policy.init`'s policy: its layers, normalizer and observation clip."""
+        arrays = unflatten(self.shape.policy, self.shape.obs_dim, self.shape.act_dim, initial.params)
+        tensors = [torch.from_numpy(array) for array in arrays.values()]  # weights, bias, layer by layer
+        with torch.no_grad():
+            for linear, weight, bias in zip(linears, tensors[0::2], tensors[1::2]):
+                linear.weight.copy_(weight)
+                linear.bias.copy_(bias)
+        self.obs_mean, self.obs_std, self.obs_clip = initial.obs_mean.copy(), initial.obs_std.copy(), initial.obs_clip
+
     def _policy(self, mean_return: float | None) -> Policy:
         state = copy.deepcopy({"student": self.student.state_dict()})
-        return Policy(self._flat(), self.obs_mean.copy(), self.obs_std.copy(), mean_return, {}, state)
+        extras: dict[str, np.ndarray | np.generic] = {"obs_clip": np.float64(self.obs_clip)} if self.obs_clip else {}
+        return Policy(self._flat(), self.obs_mean.copy(), self.obs_std.copy(), mean_return, extras, state)
 
     def stop(self) -> str | None:
         return None
@@ -443,4 +472,5 @@ ALGORITHM = AlgorithmSpec(
     metrics=DaggerMetrics,
     build=Dagger,
     policies=("mlp",),
+    starts_from_policy=True,
 )

@@ -359,13 +359,16 @@ def _dagger(runs: list[dict]) -> list[str]:
         "",
         f"The best student (the highest mean return of a visit) on {len(HELD_OUT_SEEDS)} starts the training never",
         "saw, at seeded times of the clip (reference state initialization), for the task's `episode_seconds`: the",
-        "share that reach the episode's end without a fall, and the mean length. The expert leaves the",
-        "character's drift over the floor alone (`drift_cost` 0), which the student, seeing the character from",
-        "its root, could not learn to correct. Labels count the perturbed copies of each labelled state",
-        "(`augment`) with it. The student's mean squared error on the dataset",
+        "share that reach the episode's end without a fall, the mean length, and the mean joint angle and",
+        "end-effector errors (each episode's mean over its steps, until its end or its fall). The student starts",
+        "from zero, or as another trial's best policy (`policy.init`: PPO's walker), shown with the same numbers",
+        "on the same starts; beside the DAgger iterations, the one whose visit gave the best student. The expert",
+        "leaves the character's drift over the floor alone (`drift_cost` 0), which the student, seeing the",
+        "character from its root, could not learn to correct. Labels count the perturbed copies of each labelled",
+        "state (`augment`) with it. The student's mean squared error on the dataset",
         "after its last training (its fit), and on the states of each labelling before it trained on them",
-        "(how far what it learnt carries to the states it visits next), at the first labelling (the untrained",
-        "student's output is near zero: about the labels' own mean square) and the last. The expert itself,",
+        "(how far what it learnt carries to the states it visits next), at the first labelling (a student from",
+        "zero outputs near zero: about the labels' own mean square) and the last. The expert itself,",
         "planning every step from the first of these starts, is `benchmarks/dagger_expert.py`; with `--student`",
         "it mixes a run's student into the expert's actions, which says how much nearer the expert the student",
         "has to act before it walks (benchmarks/README.md). With a `student_cost` the expert labels, of its",
@@ -375,36 +378,52 @@ def _dagger(runs: list[dict]) -> list[str]:
         f"mean of the {NEIGHBOURS} earlier labels nearest it in phase (from the run's last checkpoint's dataset). A",
         "student no better than that has learnt nothing of how the labels depend on where the character is.",
         "",
-        "| sweep file | DAgger iterations | copies per state | student cost | labels | episode (s) "
-        "| student: reached the end, mean length | fit | error on the next states: first, last "
-        "| the phase alone's error on the last | env steps of training | wall time |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| sweep file | starts as | DAgger iterations (the best student's) | copies per state | student cost "
+        "| labels | episode (s) "
+        "| student: reached the end, mean length; joint angle, end effector | fit "
+        "| error on the next states: first, last | the phase alone's error on the last | env steps of training "
+        "| wall time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
         info, settings = task_info(task), config.algorithm_params()
         assert isinstance(settings, DaggerParams)
-        with np.load(folder / "best_policy.npz") as saved:
-            names = [name for name, _ in layout(config.policy, info.obs_dim, info.act_dim)]
-            params = np.concatenate([saved[name].ravel() for name in names])
-            normalizer = {"obs_mean": saved["obs_mean"], "obs_std": saved["obs_std"]}
-        request = Evaluate(params=params, seeds=HELD_OUT_SEEDS, **normalizer)
-        [done] = _run(wire.Job(job_id="docs/dagger", task=task, policy=config.policy, requests=(request,)))
-        assert isinstance(done, Evaluated)
+        start = run["sweep"]["policy"].get("init")  # the trial folder the student started as (absolute)
+        initial = (
+            "zero" if start is None else f"{Path(start).parents[1].name}'s best: {_held_out(Path(start), config, task)}"
+        )
         rows = run["trials"][0]
         visits = [r for r in rows if r.get("mean_return") is not None]
-        whole = np.mean(done.lengths == info.max_episode_steps)
+        best = 1 + int(np.argmax([r["mean_return"] for r in visits]))  # the first of equals, as the trial keeps it
         fits = [r["train_loss"] for r in rows if r.get("train_loss") is not None]  # a labelling's last row
         errors = [r["label_error"] for r in rows if r.get("label_error") is not None]
         lines.append(
-            f"| `experiments/{run['sweep']['name']}.yaml` | {len(visits)} | {settings.augment} "
-            f"| {settings.student_cost:g} | {rows[-1]['dataset']:,} | {info.max_episode_steps * info.frame_dt:.1f} "
-            f"| {whole:.0%}, {done.lengths.mean():.0f} steps | {fits[-1]:.4f} "
+            f"| `experiments/{run['sweep']['name']}.yaml` | {initial} | {len(visits)} (best: {best}) "
+            f"| {settings.augment} | {settings.student_cost:g} | {rows[-1]['dataset']:,} "
+            f"| {info.max_episode_steps * info.frame_dt:.1f} | {_held_out(folder, config, task)} | {fits[-1]:.4f} "
             f"| {errors[0]:.4f}, {errors[-1]:.4f} | {_phase_alone(folder, visits[-1], settings):.4f} "
             f"| {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
         )
     return [*lines, ""]
+
+
+def _held_out(folder: Path, config: TrialConfig, task: ImitateSpec) -> str:
+    """A trial folder's best policy from the held-out starts: the share that reach the episode's end,
+    the mean length, and the mean joint angle and end-effector errors (means over each episode's steps)."""
+    info = task_info(task)
+    with np.load(folder / "best_policy.npz") as saved:
+        names = [name for name, _ in layout(config.policy, info.obs_dim, info.act_dim)]
+        params = np.concatenate([saved[name].ravel() for name in names])
+        normalizer = {"obs_mean": saved["obs_mean"], "obs_std": saved["obs_std"]}
+        obs_clip = float(saved["obs_clip"]) if "obs_clip" in saved else 0.0
+    request = Evaluate(params=params, seeds=HELD_OUT_SEEDS, obs_clip=obs_clip, **normalizer)
+    [done] = _run(wire.Job(job_id="docs/dagger", task=task, policy=config.policy, requests=(request,)))
+    assert isinstance(done, Evaluated)
+    whole = np.mean(done.lengths == info.max_episode_steps)
+    joint, effector = (done.tracking[:, TRACKING_COLUMNS.index(name)].mean() for name in SHOWN_ERRORS[3:])
+    return f"{whole:.0%}, {done.lengths.mean():.0f} steps; {joint:.3f} rad, {effector:.3f} m"
 
 
 def _phase_alone(folder: Path, visit: dict, settings: DaggerParams) -> float:

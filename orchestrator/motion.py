@@ -62,10 +62,14 @@ def anchor_paths(task: Any, base: Path) -> Any:
 
 
 def anchor_policy(policy: Any, base: Path) -> Any:
-    """A feedback policy's `a_hat` folder made absolute against `base`."""
-    if isinstance(policy, dict) and isinstance(policy.get("a_hat"), str):
-        return {**policy, "a_hat": str((base / policy["a_hat"]).resolve())}
-    return policy
+    """The trial folders a policy names (a feedback policy's `a_hat`, the `init` an mlp starts from)
+    made absolute against `base`."""
+    if not isinstance(policy, dict):
+        return policy
+    return {
+        **policy,
+        **{key: str((base / policy[key]).resolve()) for key in ("a_hat", "init") if isinstance(policy.get(key), str)},
+    }
 
 
 def clip_file(name: str) -> Path:

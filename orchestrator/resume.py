@@ -95,7 +95,7 @@ def restore_trial(trial: Trial, rundir: RunDir, warn: Callable[[str], None]) -> 
             continue
         if key == "inputs":
             raise UserError(
-                f"{path}: the clip, character or a_hat files of trial {trial.spec.id} changed since this "
+                f"{path}: the clip, character, a_hat or policy.init files of trial {trial.spec.id} changed since this "
                 "checkpoint was written; restore them to resume"
             )
         raise UserError(f"{path}: written for another {key} than trial {trial.spec.id} now has: {meta.get(key)!r}")

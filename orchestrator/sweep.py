@@ -21,7 +21,8 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 import algorithms
-from orchestrator import motion
+from algorithms.common.interface import Policy
+from orchestrator import initial, motion
 from orchestrator.errors import UserError
 from orchestrator.schedule import Pbt, ScheduleSpec
 from orchestrator.search import Choice, LogUniform, SearchSpec, Uniform
@@ -54,6 +55,7 @@ class TrialSpec:
     params: BaseModel  # the algorithm's validated params
     task: TaskSpec  # config.task as jobs carry it
     policy: PolicySpec  # config.policy as jobs carry it
+    initial: Policy | None = None  # the policy `policy.init` names, where the algorithm starts its own
 
 
 @dataclass(frozen=True)
@@ -176,11 +178,13 @@ def _configuration(
         return [], [f"{report.where(('task',), origins)}: {exc}"]
     try:
         policy = _policy(config, task)
+        start = initial.read(policy, task)
     except UserError as exc:
         return [], [f"{report.where(('policy',), origins)}: {exc}"]
     label = " ".join(f"{key}={_label(value)}" for key, value in varied.items())
     return [
-        TrialSpec(f"c{index}-s{seed}", index, label, varied, seed, config, params, task, policy) for seed in seeds
+        TrialSpec(f"c{index}-s{seed}", index, label, varied, seed, config, params, task, policy, start)
+        for seed in seeds
     ], []
 
 
@@ -284,6 +288,9 @@ def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
         raise UserError(f"policy.type: {config.algorithm} takes {', '.join(taken)} policies, not {kind}")
     if TYPES[kind].needs_reference and not task_info(task).tracked:
         raise UserError(f"policy.type: a {kind} policy needs a tracking task (task: {{imitate: ...}})")
+    if getattr(config.policy, "init", None) is not None and not spec.starts_from_policy:
+        starting = ", ".join(name for name in algorithms.names() if algorithms.get(name).starts_from_policy)
+        raise UserError(f"policy.init: {config.algorithm} does not start from a given policy; {starting} does")
     return resolved_policy(config.policy, task)
 
 

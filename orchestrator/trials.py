@@ -22,6 +22,7 @@ from pydantic import BaseModel, TypeAdapter
 
 import algorithms
 from algorithms.common.interface import Policy, TrialShape
+from orchestrator import initial
 from orchestrator.batching import requests_per_job
 from orchestrator.sweep import TrialSpec
 from orchestrator.sweep_schema import Budget
@@ -49,6 +50,7 @@ def trial_shape(spec: TrialSpec) -> TrialShape:
         tracked=info.tracked,
         act_low=info.act_low,
         act_high=info.act_high,
+        initial=spec.initial,
     )
 
 
@@ -76,10 +78,14 @@ class Trial:
         # Per kind: worker seconds per request, judged by the last iteration, for batching.
         self._seconds_per_request: dict[str, float] = {}
         self.checkpoint: int | None = None  # iteration of the newest checkpoint on disk
-        self._inputs: str | None = None  # digest of what a tracking task's files held
+        self._inputs: str | None = None  # digest of what the config's files held
+        held = []
         if isinstance(spec.task, ImitateSpec):
-            inputs = spec.task.model_dump_json() + TypeAdapter(PolicySpec).dump_json(spec.policy).decode()
-            self._inputs = hashlib.sha256(inputs.encode()).hexdigest()
+            held.append(spec.task.model_dump_json() + TypeAdapter(PolicySpec).dump_json(spec.policy).decode())
+        if spec.initial is not None:
+            held.append(initial.digest(spec.initial))
+        if held:
+            self._inputs = hashlib.sha256("".join(held).encode()).hexdigest()
 
     @property
     def active(self) -> bool:
@@ -239,8 +245,8 @@ class Trial:
 
     def checkpoint_meta(self) -> dict[str, Any]:
         """What a checkpoint must match to continue this trial: its id and its config bar the budget
-        (a resumed run may extend the budget), and on a tracking task a digest of what the config's
-        files held (the clip, the character, a feedback policy's a_hat)."""
+        (a resumed run may extend the budget), and a digest of what the config's files held (a
+        tracking task's clip and character, a feedback policy's a_hat, the policy `policy.init` names)."""
         meta = {"trial": self.spec.id, "config": self.spec.config.model_dump(mode="json", exclude={"budget"})}
         return meta if self._inputs is None else meta | {"inputs": self._inputs}
 

@@ -19,13 +19,13 @@ from orchestrator.trials import trial_shape
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_resume import write
 from tests.test_tracking_methods import WALK, _same_after_kill_9_on_two_workers_as_on_one, run_job
-from workers.contract.kinds import Visit, Visited
+from workers.contract.kinds import Evaluate, Visit, Visited
 from workers.contract.planning import Follow, Followed, Observe, Observed
 from workers.contract.policies import num_params
 from workers.contract.policies.base import StateSize
 from workers.contract.policies.linear import LinearPolicy
 from workers.contract.policies.mlp import MlpPolicy
-from workers.simulation.tasks import STATE_SPEC, Task, state_size
+from workers.simulation.tasks import STATE_SPEC, Task, state_size, task_info
 
 SWEEP = yaml.safe_load((ROOT / "experiments" / "pendulum-dagger.yaml").read_text())
 
@@ -293,3 +293,74 @@ def test_a_checkpoint_from_before_student_cost_resumes_mid_labelling_with_the_sa
     resumed = Dagger(params, shape)
     resumed.load_state_dict(old)
     assert np.array_equal(labelled(resumed), labelled(dagger))
+
+
+def _trained(folder, hidden: list[int], obs_clip: float, obs_dim: int = 4, act_dim: int = 1) -> dict[str, np.ndarray]:
+    """A trial folder holding a best policy of these layers (on the pendulum), as a trained one would."""
+    rng = np.random.default_rng(3)
+    sizes = [obs_dim, *hidden, act_dim]
+    arrays: dict[str, np.ndarray] = {}
+    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        arrays[f"weights{i}"], arrays[f"bias{i}"] = rng.normal(0, 0.3, (fan_out, fan_in)), rng.normal(0, 0.1, fan_out)
+    normalizer = {"obs_mean": rng.normal(0, 0.1, obs_dim), "obs_std": rng.uniform(0.5, 2, obs_dim)}
+    arrays |= {**normalizer, "obs_clip": np.float64(obs_clip)}
+    folder.mkdir(parents=True)
+    np.savez(folder / "best_policy.npz", **arrays)
+    return arrays
+
+
+def test_a_student_from_policy_init_starts_as_that_policy_and_keeps_its_normalizer(tmp_path):
+    init = _trained(tmp_path / "ppo" / "trials" / "c0-s0", [32, 32], obs_clip=5.0)
+    run_dir = tmp_path / "run"
+    policy = {**SWEEP["policy"], "init": "ppo/trials/c0-s0"}  # relative to the sweep file
+    sweep = write(tmp_path, {**SWEEP, "policy": policy, "budget": {"iterations": 8}, "checkpoint": {"every": 4}})
+    result = run_cli("run", str(sweep), "--in-process", "--run-dir", str(run_dir))
+    assert result.returncode == 0, result.stdout + result.stderr
+    trial = run_dir / "trials" / "c0-s0"
+    with np.load(trial / "best_policy.npz") as best:  # the one visit's student: the policy it started as
+        for name, array in init.items():
+            np.testing.assert_array_equal(best[name], array, err_msg=name)
+    with np.load(trial / "latest_policy.npz") as latest:  # trained on its labels, with the same normalizer
+        for name in ("obs_mean", "obs_std", "obs_clip"):
+            np.testing.assert_array_equal(latest[name], init[name], err_msg=name)
+        assert not np.allclose(latest["weights2"], init["weights2"])
+    np.savez(tmp_path / "ppo" / "trials" / "c0-s0" / "best_policy.npz", **{**init, "bias2": init["bias2"] + 1})
+    resumed = run_cli("resume", str(run_dir), "-o", "budget.iterations=16")
+    assert resumed.returncode == 2 and "policy.init files of trial c0-s0 changed" in resumed.stdout, resumed.stdout
+
+
+def test_a_policy_init_that_does_not_fit_exits_2_naming_it(tmp_path):
+    _trained(tmp_path / "small", [16, 16], obs_clip=0.0)
+    small = {"type": "mlp", "hidden": [16, 16], "init": "small"}
+    for config, expected in (
+        ({**SWEEP, "policy": {**small, "hidden": [32, 32]}}, "policy.hidden must be the layers"),
+        ({**SWEEP, "policy": {**small, "init": "none"}}, "is not a trial's folder"),
+        ({**SWEEP, "algorithm": "cma_es", "params": {}, "policy": small}, "cma_es does not start from a given policy"),
+    ):
+        result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "x"))
+        out = " ".join(result.stdout.split())
+        assert result.returncode == 2 and "policy.init" in out and expected in out, result.stdout + result.stderr
+        assert not (tmp_path / "x").exists()
+    walk = ROOT / "experiments" / "walk-dagger-ppo.yaml"  # it names a PPO trial of walk's own
+    info = task_info(resolve(ImitateConfig(imitate="walk")))
+    ppo = _trained(tmp_path / "walk-ppo", [256, 256], 10.0, info.obs_dim, info.act_dim)
+    [trial] = sweep.load(walk, [f"policy.init={tmp_path / 'walk-ppo'}"]).trials
+    assert trial.initial is not None and trial.initial.obs_clip == 10.0
+    np.testing.assert_array_equal(trial.initial.obs_std, ppo["obs_std"])
+
+
+def test_a_visit_with_obs_clip_acts_on_clipped_observations_as_evaluate_does():
+    spec, seeds = MlpPolicy(hidden=[8]), np.array([1, 2])
+    params = np.random.default_rng(0).normal(0, 1, num_params(spec, 4, 1))
+    normalizer = {"obs_mean": np.zeros(4), "obs_std": np.full(4, 0.01)}  # observations far past a clip of 1
+    returns = []
+    for clip in (0.0, 1.0):
+        [visited] = run_job(
+            "InvertedPendulum-v5", spec, Visit(params=params, seeds=seeds, every=1, obs_clip=clip, **normalizer)
+        )
+        [evaluated] = run_job(
+            "InvertedPendulum-v5", spec, Evaluate(params=params, seeds=seeds, obs_clip=clip, **normalizer)
+        )
+        np.testing.assert_array_equal(visited.episodes.returns, evaluated.returns)
+        returns.append(visited.episodes.returns)
+    assert not np.array_equal(*returns)

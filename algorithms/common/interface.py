@@ -140,6 +140,7 @@ class TrialShape:
     tracked: bool = False  # a tracking task: its results carry tracking rows
     act_low: np.ndarray | None = None  # the task's action bounds (None: unbounded); workers clip to them
     act_high: np.ndarray | None = None
+    initial: Policy | None = None  # the policy the sweep file's `policy.init` names, to start from
 
 
 P = TypeVar("P", bound=BaseModel)
@@ -163,6 +164,7 @@ class AlgorithmSpec(Generic[P]):
     horizon: Callable[[P, TrialShape], Horizon | None] = no_horizon
     policies: tuple[str, ...] | None = None  # the policy types it takes (None: every registered one)
     tracking_only: bool = False  # it takes tracking tasks only
+    starts_from_policy: bool = False  # it takes `policy.init`: a trained policy to start from (TrialShape.initial)
     # Params population-based training may change mid-trial: `load_state_dict` takes these from the
     # params the algorithm was built with, never from the state it loads.
     perturbable: tuple[str, ...] = ()

@@ -134,10 +134,11 @@ class Visit(Request):
 
     KIND: ClassVar[str] = "visit"
     RESULT: ClassVar[type[Result]] = Visited
-    SHARED: ClassVar[tuple[str, ...]] = ("params", "obs_mean", "obs_std", "every")
+    SHARED: ClassVar[tuple[str, ...]] = ("params", "obs_mean", "obs_std", "obs_clip", "every")
     params: Vector
     obs_mean: Vector
     obs_std: Vector
+    obs_clip: float = Field(0.0, ge=0)
     seeds: IntVector
     every: int = Field(ge=1, le=100_000)
 

@@ -114,7 +114,7 @@ def _evaluate(task: Task, spec: PolicySpec, requests: Sequence[Evaluate]) -> lis
 @handles(Visit)
 def _visit(task: Task, spec: PolicySpec, requests: Sequence[Visit]) -> list[Visited]:
     first = requests[0]  # the policy is shared by the job's requests
-    policy = actor(task, spec, first.params, first.obs_mean, first.obs_std, 0.0)
+    policy = actor(task, spec, first.params, first.obs_mean, first.obs_std, first.obs_clip)
     return [visit(task, policy, r.seeds, r.every) for r in requests]
 
 

@@ -15,6 +15,15 @@ class MlpPolicy(PolicySpecBase):
 
     type: Literal["mlp"] = "mlp"
     hidden: list[PositiveInt] = Field(default_factory=lambda: [64, 64], min_length=1, max_length=8)
+    # The coordinator reads it (orchestrator/initial.py) and hands the policy to the algorithm; jobs,
+    # checkpoints' configs and trial folders do not carry it.
+    init: str | None = Field(
+        None,
+        min_length=1,
+        max_length=1000,
+        exclude=True,
+        description="a trial folder whose best policy of these layers this one starts from (dagger's student)",
+    )
 
 
 POLICY = PolicyType(
