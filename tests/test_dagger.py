@@ -8,12 +8,14 @@ import dataclasses
 
 import mujoco
 import numpy as np
+import pytest
 import torch
 import yaml
 
 from algorithms.common.interface import TrialShape
 from algorithms.dagger import Dagger, DaggerParams, _Labelling
 from orchestrator import sweep
+from orchestrator.errors import UserError
 from orchestrator.motion import ImitateConfig, resolve
 from orchestrator.trials import trial_shape
 from tests.conftest import ROOT, read_metrics, run_cli
@@ -332,15 +334,17 @@ def test_a_student_from_policy_init_starts_as_that_policy_and_keeps_its_normaliz
 def test_a_policy_init_that_does_not_fit_exits_2_naming_it(tmp_path):
     _trained(tmp_path / "small", [16, 16], obs_clip=0.0)
     small = {"type": "mlp", "hidden": [16, 16], "init": "small"}
-    for config, expected in (
-        ({**SWEEP, "policy": {**small, "hidden": [32, 32]}}, "policy.hidden must be the layers"),
-        ({**SWEEP, "policy": {**small, "init": "none"}}, "is not a trial's folder"),
-        ({**SWEEP, "algorithm": "cma_es", "params": {}, "policy": small}, "cma_es does not start from a given policy"),
-    ):
-        result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "x"))
-        out = " ".join(result.stdout.split())
-        assert result.returncode == 2 and "policy.init" in out and expected in out, result.stdout + result.stderr
-        assert not (tmp_path / "x").exists()
+    config = {**SWEEP, "algorithm": "cma_es", "params": {}, "policy": small}
+    result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "x"))
+    out = " ".join(result.stdout.split())
+    assert result.returncode == 2 and "policy.init: cma_es does not start from a given policy" in out, out
+    assert not (tmp_path / "x").exists()
+    for policy, expected in (
+        ({**small, "hidden": [32, 32]}, "policy.hidden must be the layers"),
+        ({**small, "init": "none"}, "is not a trial's folder"),
+    ):  # the same UserError, which the command line says with exit 2
+        with pytest.raises(UserError, match=f"policy.init: .*{expected}"):
+            sweep.load(write(tmp_path, {**SWEEP, "policy": policy}))
     walk = ROOT / "experiments" / "walk-dagger-ppo.yaml"  # it names a PPO trial of walk's own
     info = task_info(resolve(ImitateConfig(imitate="walk")))
     ppo = _trained(tmp_path / "walk-ppo", [256, 256], 10.0, info.obs_dim, info.act_dim)
