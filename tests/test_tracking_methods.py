@@ -300,7 +300,7 @@ def test_resume_refuses_a_clip_file_that_changed_since_the_checkpoint(tmp_path):
     clip.write_text(clip.read_text().replace('"Loop": "wrap"', '"Loop": "none"'))
     resumed = run_cli("resume", str(run_dir), "-o", "budget.iterations=4", "--in-process")
     message = " ".join(resumed.stdout.split())
-    assert resumed.returncode == 2 and "the clip, character or a_hat files of trial c0-s0 changed" in message, message
+    assert resumed.returncode == 2 and "a_hat or policy.init files of trial c0-s0 changed" in message, message
 
 
 def test_tracking_jobs_round_trip_and_malformed_ones_get_a_job_error_naming_the_problem():
