@@ -32,6 +32,7 @@ from docs.phase_alone import NEIGHBOURS, last_labelling, phase_alone_error  # no
 from docs.results import read_run  # noqa: E402
 from orchestrator import motion  # noqa: E402
 from orchestrator.replay import trial_config  # noqa: E402
+from orchestrator.rundir import read_policy  # noqa: E402
 from orchestrator.sweep_schema import TrialConfig  # noqa: E402
 from workers.contract import wire  # noqa: E402
 from workers.contract.kinds import Evaluate, Evaluated  # noqa: E402
@@ -413,12 +414,14 @@ def _held_out(folder: Path, config: TrialConfig, task: ImitateSpec) -> str:
     """A trial folder's best policy from the held-out starts: the share that reach the episode's end,
     the mean length, and the mean joint angle and end-effector errors (means over each episode's steps)."""
     info = task_info(task)
-    with np.load(folder / "best_policy.npz") as saved:
-        names = [name for name, _ in layout(config.policy, info.obs_dim, info.act_dim)]
-        params = np.concatenate([saved[name].ravel() for name in names])
-        normalizer = {"obs_mean": saved["obs_mean"], "obs_std": saved["obs_std"]}
-        obs_clip = float(saved["obs_clip"]) if "obs_clip" in saved else 0.0
-    request = Evaluate(params=params, seeds=HELD_OUT_SEEDS, obs_clip=obs_clip, **normalizer)
+    saved = read_policy(folder / "best_policy.npz", config.policy, info.obs_dim, info.act_dim)
+    request = Evaluate(
+        params=saved.params,
+        seeds=HELD_OUT_SEEDS,
+        obs_mean=saved.obs_mean,
+        obs_std=saved.obs_std,
+        obs_clip=saved.obs_clip,
+    )
     [done] = _run(wire.Job(job_id="docs/dagger", task=task, policy=config.policy, requests=(request,)))
     assert isinstance(done, Evaluated)
     whole = np.mean(done.lengths == info.max_episode_steps)

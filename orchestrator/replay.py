@@ -18,12 +18,12 @@ from pydantic import ValidationError
 from orchestrator import motion, scene
 from orchestrator.dashboard import motion_blueprint, root_path
 from orchestrator.errors import UserError
+from orchestrator.rundir import read_policy
 from orchestrator.sweep import resolved_policy
 from orchestrator.sweep_schema import TrialConfig
 from workers.contract import wire
 from workers.contract.kinds import Record, Recorded
 from workers.contract.motion import ImitateSpec
-from workers.contract.policies import layout
 from workers.simulation.handlers import JobRunner
 from workers.simulation.tasks import Task, task_info
 
@@ -60,24 +60,12 @@ def motion_job(run_dir: Path, trial_id: str, iteration: int | None, seed: int) -
     policy = resolved_policy(config.policy, task)
     info = task_info(task)
     try:
-        with np.load(path, allow_pickle=False) as arrays:
-            params = [
-                np.asarray(arrays[name], dtype=np.float64) for name, _ in layout(policy, info.obs_dim, info.act_dim)
-            ]
-            shapes = [shape for _, shape in layout(policy, info.obs_dim, info.act_dim)]
-            if [p.shape for p in params] != shapes:
-                raise ValueError(f"arrays of shapes {[p.shape for p in params]}, expected {shapes}")
-            obs_mean, obs_std = arrays["obs_mean"], arrays["obs_std"]
-            obs_clip = float(arrays["obs_clip"]) if "obs_clip" in arrays else 0.0
+        saved = read_policy(path, policy, info.obs_dim, info.act_dim)
     except (OSError, KeyError, ValueError) as exc:
         raise UserError(f"{path}: not a policy of this trial: {exc}") from None
     try:
         record = Record(
-            obs_clip=obs_clip,
-            seed=seed,
-            params=np.concatenate([p.ravel() for p in params]),
-            obs_mean=np.asarray(obs_mean, dtype=np.float64),
-            obs_std=np.asarray(obs_std, dtype=np.float64),
+            obs_clip=saved.obs_clip, seed=seed, params=saved.params, obs_mean=saved.obs_mean, obs_std=saved.obs_std
         )
         job = wire.Job(job_id=f"{trial_id}/replay", task=task, policy=policy, requests=(record,))
     except ValidationError as exc:

@@ -32,9 +32,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from algorithms.common.interface import Policy
 from orchestrator import checkpoints
 from orchestrator.errors import UserError
 from orchestrator.trial_status import TrialStatus
+from workers.contract.policies import PolicySpec, layout
 
 SUMMARY = "summary.json"
 SWEEP = "sweep.yaml"
@@ -294,3 +296,22 @@ def read_search(path: Path) -> dict[str, Any] | None:
 
 
 _SUMMARY_ROW = {"id": str, "seed": int, "config": dict, "status": str, "episodes": int, "env_steps": int}
+
+
+class PolicyLayoutError(ValueError):
+    """A policy file whose arrays do not follow the layout of the policy it is read as."""
+
+
+def read_policy(path: Path, spec: PolicySpec, obs_dim: int, act_dim: int) -> Policy:
+    """A policy file as `RunDir.save_policy` wrote it, read as a `spec` policy: its flat parameters,
+    normalizer and observation clip. Raises OSError, KeyError or ValueError (PolicyLayoutError where
+    its arrays are not the layout's)."""
+    shapes = layout(spec, obs_dim, act_dim)
+    with np.load(path, allow_pickle=False) as arrays:
+        params = [np.asarray(arrays[name], dtype=np.float64) for name, _ in shapes]
+        if [p.shape for p in params] != [shape for _, shape in shapes]:
+            raise PolicyLayoutError(f"arrays of shapes {[p.shape for p in params]}, expected {[s for _, s in shapes]}")
+        obs_mean, obs_std = (np.asarray(arrays[key], dtype=np.float64) for key in ("obs_mean", "obs_std"))
+        obs_clip = float(arrays["obs_clip"]) if "obs_clip" in arrays else 0.0
+    extras: dict[str, np.ndarray | np.generic] = {"obs_clip": np.float64(obs_clip)} if obs_clip else {}
+    return Policy(np.concatenate([p.ravel() for p in params]), obs_mean, obs_std, None, extras)
