@@ -350,6 +350,7 @@ def test_a_policy_init_that_does_not_fit_exits_2_naming_it(tmp_path):
     ppo = _trained(tmp_path / "walk-ppo", [256, 256], 10.0, info.obs_dim, info.act_dim)
     [trial] = sweep.load(walk, [f"policy.init={tmp_path / 'walk-ppo'}"]).trials
     assert trial.initial is not None and trial.initial.obs_clip == 10.0
+    assert "init" not in trial.policy.model_dump_json()  # the coordinator read it: jobs carry no path
     np.testing.assert_array_equal(trial.initial.obs_std, ppo["obs_std"])
 
 
