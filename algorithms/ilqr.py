@@ -7,8 +7,10 @@ The cost of a trajectory x_0..x_N under actions u_0..u_{N-1} is
 
 where r_t is the state less the task's target in MuJoCo's tangent space (a tracking task's target:
 the reference's state at that step; another task's: its reference configuration at rest) and Q, R
-are diagonal from params. Its derivatives are Gauss-Newton's on those residuals, as MJPC's are:
-l_x = Q r, l_xx = Q, l_u = R u, l_uu = R.
+are diagonal from params (on a tracking task, `drift_cost` in place of `position_cost` on where the
+character stands on the floor, which its dynamics do not depend on, and its turn about the pelvis's
+own axis). Its derivatives are Gauss-Newton's on those residuals, as MJPC's are: l_x = Q r,
+l_xx = Q, l_u = R u, l_uu = R.
 
 Every iLQR iteration is two of the trial's iterations:
 1. the linearization: one `linearize` job request per time step of the trajectory (the scheduler
@@ -23,7 +25,9 @@ Every iLQR iteration is two of the trial's iterations:
    rises and the next iteration searches again along the new backward pass's (the linearization
    stands).
 
-The trial's first iteration rolls out zero actions from the start. It stops once an accepted step
+The trial's first iteration rolls out zero actions from the start, or the policy's `a_hat`: another
+trial's sequence (samcon's, mpc's), so that the first linearization's gains are a time-varying LQR
+around it (`budget: {iterations: 2}` stops there). It stops once an accepted step
 reduced the cost by less than `tolerance` of it (after the linearization that follows, so that the
 policy's gains are the final trajectory's), or when mu exceeds `regularization_max`. Actions are
 clipped to the task's bounds in the rollouts; the clipped ones are the trajectory's.
@@ -42,6 +46,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.common.interface import AlgorithmSpec, Metrics, Policy, Told, TrialShape, expect, internal, reported
 from algorithms.common.lq import (
+    ROOT_DRIFT,
     Backward,
     Regularization,
     quadratic_costs,
@@ -61,6 +66,12 @@ class IlqrParams(BaseModel):
     position_cost: float = Field(1.0, ge=0, description="Q's diagonal on the position tangent (nv entries)")
     velocity_cost: float = Field(0.1, ge=0, description="Q's diagonal on the velocities and activations")
     action_cost: float = Field(0.01, gt=0, description="R's diagonal on the actions")
+    drift_cost: float | None = Field(
+        None,
+        ge=0,
+        description="tracking: Q on the root's horizontal translation and its turn about its own vertical axis"
+        " (none: position_cost)",
+    )
     terminal_cost: float = Field(1.0, ge=0, description="the final state's Q, as a multiple of Q")
     line_search: int = Field(8, ge=1, le=64, description="step sizes tried per iteration, 1 down to 1e-3")
     min_reduction_ratio: float = Field(
@@ -99,6 +110,8 @@ class Ilqr:
             raise ValueError("ilqr computes a time_varying policy")
         self.params, self.shape, self.spec = params, shape, shape.policy
         self.q, self.r = quadratic_costs(shape, params.position_cost, params.velocity_cost, params.action_cost)
+        if shape.tracked and params.drift_cost is not None:
+            self.q[ROOT_DRIFT] = params.drift_cost
         self.alphas = step_sizes(params.line_search)
         self.trajectory: _Trajectory | None = None
         self.linear: tuple[np.ndarray, np.ndarray] | None = None  # A, B along the trajectory
@@ -114,7 +127,8 @@ class Ilqr:
     def ask(self) -> Sequence[Request]:
         start, seed, steps = np.zeros(0), self.shape.seed % 2**31, self.spec.steps
         if self.trajectory is None:
-            return [Follow(start=start, seed=seed, actions=np.zeros((steps, self.shape.act_dim)))]
+            first = np.array(self.spec.offsets) if self.spec.offsets else np.zeros((steps, self.shape.act_dim))
+            return [Follow(start=start, seed=seed, actions=first)]
         trajectory = self.trajectory
         if self.backward is None:
             return [Linearize(start=trajectory.states[t], action=trajectory.actions[t]) for t in range(steps)]

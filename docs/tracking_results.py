@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algorithms.dagger import DaggerParams  # noqa: E402
+from algorithms.ilqr import IlqrParams  # noqa: E402
 from algorithms.mpc import MpcParams  # noqa: E402
 from docs import sections  # noqa: E402
 from docs.phase_alone import NEIGHBOURS, last_labelling, phase_alone_error  # noqa: E402
@@ -33,13 +34,15 @@ from docs.results import read_run  # noqa: E402
 from orchestrator import motion  # noqa: E402
 from orchestrator.replay import trial_config  # noqa: E402
 from orchestrator.rundir import read_policy  # noqa: E402
+from orchestrator.sweep import resolved_policy  # noqa: E402
 from orchestrator.sweep_schema import TrialConfig  # noqa: E402
 from workers.contract import wire  # noqa: E402
 from workers.contract.kinds import Evaluate, Evaluated  # noqa: E402
 from workers.contract.motion import TRACKING_COLUMNS, ImitateSpec  # noqa: E402
 from workers.contract.planning import Simulate, Simulated  # noqa: E402
-from workers.contract.policies import layout  # noqa: E402
+from workers.contract.policies import layout, pack, unflatten  # noqa: E402
 from workers.contract.policies.feedback import FeedbackPolicy  # noqa: E402
+from workers.contract.policies.time_varying import TimeVaryingPolicy  # noqa: E402
 from workers.simulation.handlers import JobRunner  # noqa: E402
 from workers.simulation.motion.clip import parse  # noqa: E402
 from workers.simulation.tasks import task_info  # noqa: E402
@@ -48,6 +51,7 @@ from workers.simulation.tasks import task_info  # noqa: E402
 SHOWN_ERRORS = ("root_error", "body_error", "body_rotation_error", "joint_angle_error", "end_effector_error")
 SHOWN = [TRACKING_COLUMNS.index(name) for name in SHOWN_ERRORS]
 HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's generator in practice
+PUSHES = (0.0001, 0.001, 0.01, 0.05, 0.3)  # m/s: the time-varying LQR's starts, up to the feedback table's
 MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)
 
 
@@ -89,6 +93,7 @@ def made_sections(runs: list[dict], out: Path) -> dict[str, list[str]]:
         "imported": (imported, _imported_clips),
         "feedback": ([r for r in runs if r["sweep"].get("policy", {}).get("type") == "feedback"], _feedback),
         "pushed": (pushed, _pushed),
+        "tvlqr": ([r for r in runs if r["algorithm"] == "ilqr" and r["sweep"].get("policy", {}).get("a_hat")], _tvlqr),
         "dagger": ([r for r in runs if r["algorithm"] == "dagger"], _dagger),
     }
     made = {key: _made_by(chosen, make(chosen)) for key, (chosen, make) in groups.items() if chosen}
@@ -351,6 +356,40 @@ def _pushed(runs: list[dict]) -> list[str]:
             f"| {whole:.0%}, {np.mean(np.array(lengths) >= cycle):.0%}, {np.mean(lengths):.0f} steps "
             f"| {np.mean(root):.3f} | {wall:.0f} s |"
         )
+    return [*lines, ""]
+
+
+def _tvlqr(runs: list[dict]) -> list[str]:
+    lines = [
+        "## A time-varying LQR around the mpc walk, by push size",
+        "",
+        "ilqr's gains around a sequence it is given (`a_hat`): a_t = a_hat_t + K_t (x - x_t) on the full physics",
+        "state, from one linearization of the sequence's steps. From the feedback table's starts, their pushes",
+        "scaled to each size (the largest are that table's), beside the sequence alone: the share that reach",
+        "the episode's end without a fall, the share that walk one cycle, and the mean length.",
+        "",
+        "| sweep file | a_hat: steps | costs: position, velocity, action, drift | push (m/s) "
+        "| time-varying LQR: survived, walked a cycle, mean length | open loop alone: the same | wall time |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        folder, config, task = _trial(run)
+        policy = resolved_policy(config.policy, task)
+        assert isinstance(policy, TimeVaryingPolicy)
+        info, params = task_info(task), config.algorithm_params()
+        assert isinstance(params, IlqrParams)
+        saved = read_policy(folder / "best_policy.npz", policy, info.obs_dim, info.act_dim)
+        arrays = unflatten(policy, info.obs_dim, info.act_dim, saved.params)
+        opened = pack(policy, info.obs_dim, info.act_dim, {**arrays, "gains": np.zeros_like(arrays["gains"])})
+        drift = "as position" if params.drift_cost is None else f"{params.drift_cost:g}"
+        costs = f"{params.position_cost:g}, {params.velocity_cost:g}, {params.action_cost:g}, {drift}"
+        wall = run["trials"][0][-1]["elapsed_s"]
+        for push in PUSHES:
+            pushed = task.model_copy(update={"perturb_start": push})
+            lines.append(
+                f"| `experiments/{run['sweep']['name']}.yaml` | {policy.steps} | {costs} | {push:g} "
+                f"| {_survival(pushed, policy, saved.params)} | {_survival(pushed, policy, opened)} | {wall:.0f} s |"
+            )
     return [*lines, ""]
 
 

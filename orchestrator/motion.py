@@ -1,5 +1,6 @@
 """Motion on the coordinator's side: tracking tasks in sweep files (`task: {imitate: walk}`), read
-from files and checked here, and a feedback policy's a_hat read from its samcon or mpc trial.
+from files and checked here, and the a_hat of a feedback or time_varying policy read from its samcon
+or mpc trial.
 
 A clip is a name (one of the humanoid clips pybullet's data files carry, `choreograph[motion]`) or a
 path to a DeepMimic clip; a character is `humanoid` (choreograph's own, DeepMimic's skeleton) or an
@@ -24,6 +25,7 @@ from orchestrator.errors import UserError
 from workers.contract.motion import MAX_CLIP_CHARS, MAX_XML_CHARS, ImitateOptions, ImitateSpec
 from workers.contract.policies import PolicySpec
 from workers.contract.policies.feedback import FeedbackPolicy
+from workers.contract.policies.time_varying import TimeVaryingPolicy
 from workers.contract.tasks import TaskSpec
 from workers.simulation.motion.character import HUMANOID_END_EFFECTORS, CharacterError, humanoid_xml
 from workers.simulation.motion.clip import JOINTS, NAMED, ClipError, parse
@@ -62,8 +64,8 @@ def anchor_paths(task: Any, base: Path) -> Any:
 
 
 def anchor_policy(policy: Any, base: Path) -> Any:
-    """The trial folders a policy names (a feedback policy's `a_hat`, the `init` an mlp starts from)
-    made absolute against `base`."""
+    """The trial folders a policy names (the `a_hat` of a feedback or time_varying policy, the `init`
+    an mlp starts from) made absolute against `base`."""
     if not isinstance(policy, dict):
         return policy
     return {
@@ -145,13 +147,25 @@ def _resolve(config_json: str) -> ImitateSpec:
 
 
 def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
-    """The policy as jobs carry it: a feedback policy with its a_hat, read from the samcon or mpc trial
-    its `a_hat` names and checked against the task; raises UserError."""
-    if not isinstance(policy, FeedbackPolicy):
+    """The policy as jobs carry it: a feedback policy, or a time_varying one with an `a_hat`, with
+    that samcon or mpc trial's sequence read and checked against the task (a time_varying one's
+    first `steps` rows); raises UserError."""
+    if not isinstance(policy, FeedbackPolicy | TimeVaryingPolicy):
         return policy
     if policy.offsets:
         raise UserError("policy.offsets: set from policy.a_hat, not in the sweep file")
-    folder = Path(policy.a_hat)
+    if policy.a_hat is None:
+        return policy
+    offsets = _sequence(Path(policy.a_hat), task)
+    if isinstance(policy, TimeVaryingPolicy):
+        if policy.steps > len(offsets):
+            raise UserError(f"policy.steps: {policy.steps}, and policy.a_hat's sequence has {len(offsets)} steps")
+        offsets = offsets[: policy.steps]
+    return policy.model_copy(update={"offsets": tuple(map(tuple, offsets.tolist()))})
+
+
+def _sequence(folder: Path, task: TaskSpec) -> np.ndarray:
+    """The actions of the samcon or mpc trial in `folder`, checked against the task."""
     path, config_path = folder / "best_policy.npz", folder / "config.yaml"
     try:
         config = yaml.safe_load(config_path.read_text())
@@ -169,4 +183,4 @@ def resolve_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
         raise UserError(f"{path}: offsets of shape {offsets.shape}, expected (steps, {act_dim}), finite")
     if len(done) != len(offsets):
         raise UserError(f"{path}: the trial ran {len(done)} of its {len(offsets)} steps; let it finish")
-    return policy.model_copy(update={"offsets": tuple(map(tuple, offsets.tolist()))})
+    return offsets

@@ -296,7 +296,7 @@ def _policy(config: TrialConfig, task: TaskSpec) -> PolicySpec:
 
 def resolved_policy(policy: PolicySpec, task: TaskSpec) -> PolicySpec:
     """The policy as jobs carry it: completed from the task's state sizes where its type is laid
-    out by them, a feedback policy's a_hat read from its samcon or mpc trial."""
+    out by them, an a_hat read from its samcon or mpc trial."""
     complete = TYPES[policy.type].complete
     if complete is not None:
         policy = complete(policy, task_info(task).state)

@@ -136,9 +136,16 @@ def test_cli_exits_2_and_leaves_no_run_directory(sweep_file, tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-# walk-feedback.yaml needs a samcon trial, walk-mpc-feedback.yaml an mpc one and walk-dagger-ppo.yaml
-# a PPO one: tests/test_tracking_methods.py, tests/test_mpc.py and tests/test_dagger.py check them with one.
-NEEDS_A_TRIAL = ("walk-feedback.yaml", "walk-mpc-feedback.yaml", "walk-mpc-ilqr-feedback.yaml", "walk-dagger-ppo.yaml")
+# walk-feedback.yaml and walk-mpc-ilqr-tvlqr.yaml need a samcon or mpc trial, walk-mpc-feedback.yaml an
+# mpc one and walk-dagger-ppo.yaml a PPO one: tests/test_tracking_methods.py, tests/test_mpc.py and
+# tests/test_dagger.py check them with one.
+NEEDS_A_TRIAL = (
+    "walk-feedback.yaml",
+    "walk-mpc-feedback.yaml",
+    "walk-mpc-ilqr-feedback.yaml",
+    "walk-mpc-ilqr-tvlqr.yaml",
+    "walk-dagger-ppo.yaml",
+)
 SHIPPED = sorted(p for p in (ROOT / "experiments").glob("*.yaml") if p.name not in NEEDS_A_TRIAL)
 
 

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from algorithms.common.interface import TrialShape
+from algorithms.common.lq import ROOT_DRIFT
 from algorithms.samcon import Samcon, SamconParams
 from orchestrator import sweep
+from orchestrator.errors import UserError
 from orchestrator.motion import ImitateConfig, clip_file, resolve
 from tests.conftest import ROOT, read_metrics, run_cli
 from tests.test_dashboard import Recording
@@ -24,6 +26,7 @@ from workers.contract.planning import Simulate, Simulated
 from workers.contract.policies.base import StateSize
 from workers.contract.policies.feedback import FeedbackPolicy, a_hat_row
 from workers.contract.policies.open_loop import OpenLoopPolicy
+from workers.contract.policies.time_varying import TimeVaryingPolicy
 from workers.simulation.handlers import JobRunner
 from workers.simulation.motion.imitate import Imitation
 from workers.simulation.tasks import Task, task_info
@@ -275,6 +278,43 @@ def test_the_shipped_feedback_sweep_is_valid_given_a_samcon_trial(samcon_trial):
     [trial] = sweep.load(path, [f"policy.a_hat={samcon_trial}"]).trials
     assert isinstance(trial.policy, FeedbackPolicy) and len(trial.policy.offsets) == 24
     assert task_info(trial.task).max_episode_steps == 114  # three cycles of walk
+
+
+def test_ilqr_given_an_a_hat_starts_from_its_sequence_and_drift_cost_0_leaves_the_drift_alone(tmp_path, samcon_trial):
+    """ilqr's first trajectory is the samcon trial's first 20 steps, so that the trial's two iterations
+    give a time-varying LQR around them; with drift_cost 0 its gains do not answer where the character
+    stands on the floor, which the dynamics do not depend on (they do at position_cost's weight; the
+    turn's tangent is about the pelvis's own axis, on which they depend where it tilts); a sequence
+    shorter than the policy's steps exits 2, naming policy.steps."""
+    with np.load(samcon_trial / "best_policy.npz") as saved:
+        offsets = saved["offsets"]
+    policy = {"type": "time_varying", "steps": 20, "a_hat": str(samcon_trial)}
+    config = {
+        "name": "tvlqr",
+        "algorithm": "ilqr",
+        "task": WALK,
+        "policy": policy,
+        "seeds": [0],
+        "budget": {"iterations": 2},
+    }
+    gains = {}
+    for drift in (0.0, None):
+        params = {"action_cost": 1.0} | ({} if drift is None else {"drift_cost": drift})
+        run_dir = tmp_path / f"drift-{drift}"
+        path = write(tmp_path, config, params=params)
+        result = run_cli("run", str(path), "--in-process", "--run-dir", str(run_dir))
+        assert result.returncode == 0, result.stdout + result.stderr
+        with np.load(run_dir / "trials" / "c0-s0" / "best_policy.npz") as saved:
+            np.testing.assert_array_equal(saved["actions"], offsets[:20])
+            gains[drift] = saved["gains"]
+    for drift, share in ((0.0, 1e-6), (None, 1e-2)):
+        on_floor, largest = np.abs(gains[drift][:, :, ROOT_DRIFT[:2]]).max(), np.abs(gains[drift]).max()
+        assert (on_floor < share * largest) == (drift == 0.0), (drift, on_floor, largest)
+    with pytest.raises(UserError, match="policy.steps: 30, and policy.a_hat's sequence has 24 steps"):
+        sweep.load(write(tmp_path, config, policy={**policy, "steps": 30}))
+    shipped = ROOT / "experiments" / "walk-mpc-ilqr-tvlqr.yaml"
+    [trial] = sweep.load(shipped, [f"policy.a_hat={samcon_trial}", "policy.steps=24"]).trials
+    assert isinstance(trial.policy, TimeVaryingPolicy) and np.array_equal(trial.policy.offsets, offsets)
 
 
 def test_a_samcon_trial_of_an_earlier_release_is_still_an_a_hat(tmp_path, samcon_trial):

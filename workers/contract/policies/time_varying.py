@@ -16,10 +16,17 @@ class TimeVaryingPolicy(PolicySpecBase):
     """a_t = clip(actions[t] + gains[t] @ (x - states[t])) at control step t of the episode (a
     tracking task's: from the clip's start, where its episodes start), for `steps` steps: `states`
     the trajectory's (qpos, qvel, act), `gains` on their tangent (2 nv + na), `actions` its
-    open-loop part."""
+    open-loop part. With `a_hat` (a samcon or mpc trial folder, on a tracking task), iLQR's first
+    trajectory is that trial's sequence, not zero actions: its gains are then a time-varying LQR
+    around it."""
 
     type: Literal["time_varying"] = "time_varying"
     steps: PositiveInt = Field(le=10_000, description="control steps of the trajectory")
+    a_hat: str | None = Field(
+        None, min_length=1, max_length=1000, description="a samcon or mpc trial folder: its sequence is the first plan"
+    )
+    # its first `steps` rows, read from `a_hat` by the coordinator (orchestrator/motion.py)
+    offsets: tuple[tuple[float, ...], ...] = Field((), max_length=100_000)
     # the task's state sizes, filled in by the coordinator from the task
     nq: NonNegativeInt = Field(0, le=100_000)
     nv: NonNegativeInt = Field(0, le=100_000)
