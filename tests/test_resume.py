@@ -280,7 +280,10 @@ def test_ppo_extends_only_where_the_longer_run_would_have_the_same_numbers(tmp_p
 def test_resume_refuses_what_it_cannot_honour_with_exit_2(tmp_path):
     run_dir = tmp_path / "run"
     assert (
-        run_cli("run", str(write(tmp_path, CMA, budget={"iterations": 6})), "--run-dir", str(run_dir)).returncode == 0
+        run_cli(
+            "run", str(write(tmp_path, CMA, budget={"iterations": 6})), "--in-process", "--run-dir", str(run_dir)
+        ).returncode
+        == 0
     )
     cases = {
         ("-o", "params.sigma0=1.0"): "can change only budget.*, checkpoint.*, dashboard.* and verify.*",
@@ -300,7 +303,9 @@ def test_resume_refuses_what_it_cannot_honour_with_exit_2(tmp_path):
 
     forged = run_dir / "trials" / "c0-s0" / "checkpoints" / "00000006.ckpt"
     other = tmp_path / "other"
-    assert run_cli("run", str(write(tmp_path, PPO, "ppo.yaml")), "--run-dir", str(other)).returncode == 0
+    assert (
+        run_cli("run", str(write(tmp_path, PPO, "ppo.yaml")), "--in-process", "--run-dir", str(other)).returncode == 0
+    )
     forged.write_bytes((other / "trials" / "c0-s0" / "checkpoints" / "00000008.ckpt").read_bytes())
     forged.rename(forged.with_name("00000008.ckpt"))
     result = run_cli("resume", str(run_dir))

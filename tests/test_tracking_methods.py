@@ -267,10 +267,16 @@ def test_policies_that_do_not_fit_the_algorithm_or_the_task_exit_2(tmp_path, sam
             "the trial ran 12 of its 24 steps",
         ),
     }
+    # The command line turns sweep.load's UserError into exit 2 before a run directory exists: one case
+    # through it, the others through sweep.load, which saves a process start each.
+    config, expected = cases.pop("ppo open loop")
+    result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / "run"))
+    assert result.returncode == 2 and expected in " ".join(result.stdout.split()), result.stdout
+    assert "Traceback" not in result.stdout + result.stderr and not (tmp_path / "run").exists()
     for name, (config, expected) in cases.items():
-        result = run_cli("run", str(write(tmp_path, config)), "--in-process", "--run-dir", str(tmp_path / name))
-        assert result.returncode == 2 and expected in " ".join(result.stdout.split()), (name, result.stdout)
-        assert "Traceback" not in result.stdout + result.stderr and not (tmp_path / name).exists()
+        with pytest.raises(UserError) as refused:
+            sweep.load(write(tmp_path, config))
+        assert expected in " ".join(str(refused.value).split()), (name, refused.value)
 
 
 def test_the_shipped_feedback_sweep_is_valid_given_a_samcon_trial(samcon_trial):
