@@ -291,10 +291,13 @@ def test_ilqr_given_an_a_hat_starts_from_its_sequence_and_drift_cost_0_leaves_th
     give a time-varying LQR around them; with drift_cost 0 its gains do not answer where the character
     stands on the floor, which the dynamics do not depend on (they do at position_cost's weight; the
     turn's tangent is about the pelvis's own axis, on which they depend where it tilts); a sequence
-    shorter than the policy's steps exits 2, naming policy.steps."""
-    with np.load(samcon_trial / "best_policy.npz") as saved:
-        offsets = saved["offsets"]
-    policy = {"type": "time_varying", "steps": 20, "a_hat": str(samcon_trial)}
+    shorter than the policy's steps exits 2, naming policy.steps; a resume after the sequence changed
+    is refused."""
+    trial = tmp_path / "samcon"
+    shutil.copytree(samcon_trial, trial)
+    with np.load(trial / "best_policy.npz") as saved:
+        offsets, tracking = saved["offsets"], saved["tracking"]
+    policy = {"type": "time_varying", "steps": 20, "a_hat": str(trial)}
     config = {
         "name": "tvlqr",
         "algorithm": "ilqr",
@@ -313,14 +316,18 @@ def test_ilqr_given_an_a_hat_starts_from_its_sequence_and_drift_cost_0_leaves_th
         with np.load(run_dir / "trials" / "c0-s0" / "best_policy.npz") as saved:
             np.testing.assert_array_equal(saved["actions"], offsets[:20])
             gains[drift] = saved["gains"]
+    np.savez(trial / "best_policy.npz", offsets=offsets + 0.01, tracking=tracking)
+    resumed = run_cli("resume", str(tmp_path / "drift-0.0"), "-o", "budget.iterations=3", "--in-process")
+    message = " ".join(resumed.stdout.split())
+    assert resumed.returncode == 2 and "a_hat or policy.init files of trial c0-s0 changed" in message, message
     for drift, share in ((0.0, 1e-6), (None, 1e-2)):
         on_floor, largest = np.abs(gains[drift][:, :, ROOT_DRIFT[:2]]).max(), np.abs(gains[drift]).max()
         assert (on_floor < share * largest) == (drift == 0.0), (drift, on_floor, largest)
     with pytest.raises(UserError, match="policy.steps: 30, and policy.a_hat's sequence has 24 steps"):
         sweep.load(write(tmp_path, config, policy={**policy, "steps": 30}))
     shipped = ROOT / "experiments" / "walk-mpc-ilqr-tvlqr.yaml"
-    [trial] = sweep.load(shipped, [f"policy.a_hat={samcon_trial}", "policy.steps=24"]).trials
-    assert isinstance(trial.policy, TimeVaryingPolicy) and np.array_equal(trial.policy.offsets, offsets)
+    [loaded] = sweep.load(shipped, [f"policy.a_hat={samcon_trial}", "policy.steps=24"]).trials
+    assert isinstance(loaded.policy, TimeVaryingPolicy) and np.array_equal(loaded.policy.offsets, offsets)
 
 
 def test_a_samcon_trial_of_an_earlier_release_is_still_an_a_hat(tmp_path, samcon_trial):
