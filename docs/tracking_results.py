@@ -5,7 +5,8 @@ progress, and the pictures of the runs.
     python docs/tracking_results.py RUN_DIR... [--out docs/tracking.md]
 
 Numbers that training does not log are computed here with the workers' own code: the zero-offset
-baseline of a samcon trial, and a feedback policy's episodes on seeds it was not trained on.
+baseline of a samcon trial, a feedback policy's episodes on seeds it was not trained on, and where a
+time-varying LQR's pushed starts first touch the floor otherwise than its trajectory.
 The document is made of sections (docs/sections.py): a run of the script remakes the rows of its
 runs' sweep files and keeps the other sections and rows (`sections.with_kept_rows`). Needs matplotlib
 (`pip install 'choreograph[docs]'`).
@@ -43,9 +44,10 @@ from workers.contract.planning import Simulate, Simulated  # noqa: E402
 from workers.contract.policies import layout, pack, unflatten  # noqa: E402
 from workers.contract.policies.feedback import FeedbackPolicy  # noqa: E402
 from workers.contract.policies.time_varying import TimeVaryingPolicy  # noqa: E402
-from workers.simulation.handlers import JobRunner  # noqa: E402
+from workers.simulation.handlers import JobRunner, actor  # noqa: E402
 from workers.simulation.motion.clip import parse  # noqa: E402
-from workers.simulation.tasks import task_info  # noqa: E402
+from workers.simulation.rollout import run_episode  # noqa: E402
+from workers.simulation.tasks import Task, task_info  # noqa: E402
 
 # The errors the samcon and mpc tables show, as columns of tracking rows.
 SHOWN_ERRORS = ("root_error", "body_error", "body_rotation_error", "joint_angle_error", "end_effector_error")
@@ -368,9 +370,18 @@ def _tvlqr(runs: list[dict]) -> list[str]:
         "scaled to each size (the largest are that table's), beside the sequence alone: the share that reach",
         "the episode's end without a fall, the share that walk one cycle, and the mean length.",
         "",
+        "Why so few: a step's linearization holds only while the feet touch the floor at the same points, and",
+        "the trajectory's own contact points (pairs of geoms, with their multiplicity: a box foot touches the",
+        "plane at up to four corners) change from one step to the next at most of its steps (the last column but",
+        "one). Under the LQR, the share of the starts whose contact points come to differ from the trajectory's",
+        "after the same step, the median of that step, and the medians of the deviation's norm (x - x_t, as the",
+        "gains see it) the step before and at it: where they first differ, the deviation jumps in that one",
+        "step, at the smaller pushes from thousandths or less to tenths, and not every start recovers.",
+        "",
         "| sweep file | a_hat: steps | costs: position, velocity, action, drift | push (m/s) "
-        "| time-varying LQR: survived, walked a cycle, mean length | open loop alone: the same | wall time |",
-        "|---|---|---|---|---|---|---|",
+        "| time-varying LQR: survived, walked a cycle, mean length | open loop alone: the same "
+        "| contacts differ: share, step, deviation before and at it | the trajectory's contact changes | wall time |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -384,13 +395,58 @@ def _tvlqr(runs: list[dict]) -> list[str]:
         drift = "as position" if params.drift_cost is None else f"{params.drift_cost:g}"
         costs = f"{params.position_cost:g}, {params.velocity_cost:g}, {params.action_cost:g}, {drift}"
         wall = run["trials"][0][-1]["elapsed_s"]
+        own = [points for points, _ in _contacts_per_step(task, policy, saved.params, arrays["states"], [0])[0]]
+        changes = f"{sum(a != b for a, b in zip(own, own[1:]))} of {len(own) - 1}"
         for push in PUSHES:
             pushed = task.model_copy(update={"perturb_start": push})
             lines.append(
                 f"| `experiments/{run['sweep']['name']}.yaml` | {policy.steps} | {costs} | {push:g} "
-                f"| {_survival(pushed, policy, saved.params)} | {_survival(pushed, policy, opened)} | {wall:.0f} s |"
+                f"| {_survival(pushed, policy, saved.params)} | {_survival(pushed, policy, opened)} "
+                f"| {_contacts_differ(pushed, policy, saved.params, arrays['states'], own)} | {changes} "
+                f"| {wall:.0f} s |"
             )
     return [*lines, ""]
+
+
+def _contacts_per_step(
+    spec: ImitateSpec, policy: TimeVaryingPolicy, params: np.ndarray, states: np.ndarray, seeds
+) -> list[list[tuple[tuple, float]]]:
+    """Each start's episode under the policy: after its reset and after each step i while there is a
+    states[i], its contact points (pairs of geoms, with their multiplicity) and the norm of its
+    deviation from states[i]."""
+    task = Task(spec)
+    info, data = task.info, task.env.data
+    policy_actor = actor(task, policy, params, np.zeros(info.obs_dim), np.ones(info.obs_dim), 0.0)
+    episodes: list[list[tuple[tuple, float]]] = []
+
+    def seen(i: int) -> None:
+        if i < len(states):
+            points = tuple(sorted(map(tuple, np.sort(data.contact.geom[: data.ncon], axis=1).tolist())))
+            episodes[-1].append((points, float(np.linalg.norm(task.deviation_from(states[i])))))
+
+    for seed in seeds:
+        episodes.append([])
+        run_episode(task, policy_actor, int(seed), np.empty((info.max_episode_steps, info.obs_dim)), seen)
+    return episodes
+
+
+def _contacts_differ(
+    spec: ImitateSpec, policy: TimeVaryingPolicy, params: np.ndarray, states: np.ndarray, own: list[tuple]
+) -> str:
+    """Of the held-out starts: the share whose contact points after a step first differ from the
+    trajectory's own (`own`) after the same step, the median of that step, and the medians of the
+    deviation's norm the step before and at it."""
+    first, before, at = [], [], []
+    for episode in _contacts_per_step(spec, policy, params, states, HELD_OUT_SEEDS):
+        step = next((i for i in range(1, min(len(episode), len(own))) if episode[i][0] != own[i]), None)
+        if step is not None:
+            first.append(step)
+            before.append(episode[step - 1][1])
+            at.append(episode[step][1])
+    if not first:
+        return "none"
+    share = len(first) / len(HELD_OUT_SEEDS)
+    return f"{share:.0%}, step {np.median(first):.0f}, {np.median(before):.2g} and {np.median(at):.2g}"
 
 
 def _dagger(runs: list[dict]) -> list[str]:
