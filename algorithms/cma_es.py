@@ -21,11 +21,8 @@ import dataclasses
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-with warnings.catch_warnings():  # pycma warns at import that matplotlib (cma.plot) is missing
-    warnings.simplefilter("ignore")
-    import cma
 import numpy as np
 from pydantic import ConfigDict, Field
 
@@ -35,6 +32,9 @@ from algorithms.common.normalizer import ObsNormalizer
 from algorithms.common.tracking import tracking_means
 from workers.contract.kinds import Evaluate, Evaluated
 from workers.contract.wire import Result
+
+if TYPE_CHECKING:
+    import cma
 
 
 class CmaEsParams(EvaluationParams):
@@ -74,6 +74,15 @@ class _Randn:
         return self.rng.standard_normal(shape)
 
 
+def _pycma() -> Any:
+    """pycma, imported when a trial first needs it rather than when a sweep naming cma_es is checked:
+    with scipy it takes about a second, which a refused sweep file or resume would otherwise wait for."""
+    with warnings.catch_warnings():  # pycma warns at import that matplotlib (cma.plot) is missing
+        warnings.simplefilter("ignore")
+        import cma
+    return cma
+
+
 def _stopped(es: cma.CMAEvolutionStrategy) -> str | None:
     """pycma's own termination criteria (a collapsed step size, flat fitness, ...). Asked once after
     each tell, in a run and in a replay alike: pycma counts flat iterations as it is asked."""
@@ -98,7 +107,7 @@ class CmaEs:
         options = {"randn": _Randn(np.random.default_rng(self.cma_seed)), "verbose": -9, "seed": np.nan}
         if self.params.popsize is not None:
             options["popsize"] = self.params.popsize
-        return cma.CMAEvolutionStrategy(np.zeros(self.n_params), self.params.sigma0, options)
+        return _pycma().CMAEvolutionStrategy(np.zeros(self.n_params), self.params.sigma0, options)
 
     def ask(self) -> list[Evaluate]:
         p = self.params

@@ -131,13 +131,18 @@ def test_the_type_checker_refuses_an_algorithm_whose_ask_returns_no_requests(tmp
 
 
 def test_an_algorithm_is_imported_only_when_a_sweep_names_it(sweep_file):
-    """Validating and building a CMA-ES sweep imports neither PPO's module nor torch."""
+    """Validating and building a CMA-ES sweep imports neither PPO's module nor torch, and pycma waits
+    for the trial: a refused sweep file does not wait for it."""
     probe = (
         "import sys; from orchestrator import sweep; from orchestrator.trials import Trial; "
-        f"Trial(sweep.load({str(sweep_file())!r}).trials[0], 0); "
-        "print([m for m in sys.modules if m.split('.')[0] == 'torch' or m.startswith('algorithms.')])"
+        f"spec = sweep.load({str(sweep_file())!r}).trials[0]; checked = 'cma' in sys.modules; "
+        "Trial(spec, 0); "
+        "print([checked, 'cma' in sys.modules, "
+        "[m for m in sys.modules if m.split('.')[0] == 'torch' or m.startswith('algorithms.')]])"
     )
     done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    loaded = set(ast.literal_eval(done.stdout))
+    pycma_when_checked, pycma_when_built, modules = ast.literal_eval(done.stdout)
+    assert not pycma_when_checked and pycma_when_built
+    loaded = set(modules)
     assert "algorithms.cma_es" in loaded and not loaded & {"algorithms.ppo", "algorithms.ars", "torch"}, loaded
