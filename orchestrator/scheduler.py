@@ -211,7 +211,8 @@ class Scheduler:
         self._events.put(("token", keys.worker_id_of(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT))
 
     def _reply_handler(self, event: str, worker_id: str, *ids: object) -> zenoh.handlers.Callback:
-        """Events `(event, worker_id, *ids, ok, payload, from_worker)` per reply, then
+        """Events `(event, worker_id, *ids, ok, payload, origin)` per reply (origin: "worker", "zenoh"
+        for Zenoh's own answer, such as a timeout, or "other" for another sender), then
         `(event + " final", worker_id, *ids)` if none came from the worker: a reply from it settles
         the query (completed, retried or dropped), and one event less per job is one wake-up less
         of the caller's thread."""
@@ -226,7 +227,8 @@ class Scheduler:
             sender = reply.replier_id
             from_worker = sender is not None and str(sender.zid) == zid
             answered = answered or from_worker
-            self._events.put((event, worker_id, *ids, ok, sample.payload.to_bytes(), from_worker))
+            origin = "worker" if from_worker else "zenoh" if sender is None else "other"
+            self._events.put((event, worker_id, *ids, ok, sample.payload.to_bytes(), origin))
 
         def on_final() -> None:
             if not answered:
@@ -255,8 +257,8 @@ class Scheduler:
                     for job_id in lost:
                         self._retry(job_id, f"worker {worker_id} left")
         elif kind == "environment":
-            _, worker_id, ok, payload, from_worker = event
-            if worker_id in self._probing and from_worker:
+            _, worker_id, ok, payload, origin = event
+            if worker_id in self._probing and origin == "worker":
                 self._probed(worker_id, ok, payload)
         elif kind == "environment final":
             _, worker_id = event
@@ -271,16 +273,21 @@ class Scheduler:
             if worker_id in self._probing:
                 self._send_probe(worker_id)
         elif kind == "reply":
-            _, worker_id, job_id, attempt, ok, payload, from_worker = event
+            _, worker_id, job_id, attempt, ok, payload, origin = event
             job = self._jobs.get(job_id)
             if job is None or worker_id in self.quarantined:
                 return  # completed, failed or cancelled already (a duplicate), or from a worker caught out
-            if not from_worker:
+            if origin == "zenoh":  # the query ran out of time (or had no route): the final sends it again
+                if attempt == job.attempt:
+                    why = payload.decode(errors="replace")[:200]
+                    print(f"choreograph: no reply to {job_id} from {worker_id} ({why}); sent again", file=sys.stderr)
+                return
+            if origin != "worker":
                 print(f"choreograph: ignored a reply to {job_id} from another sender than its worker", file=sys.stderr)
                 return
             try:
                 done = read_reply(job_id, payload, ok, job.kind, job.check)
-            except wire.ProtocolError:  # Zenoh's own error (e.g. a timeout): the job did not run
+            except wire.ProtocolError:  # an error that is no JobError (a transport's own): the job did not run
                 if attempt == job.attempt:
                     self._dropped(job, payload.decode(errors="replace")[:200])
                 return

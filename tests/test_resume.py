@@ -345,9 +345,9 @@ def test_a_job_that_crashes_every_worker_it_reaches_fails_its_trial(sweep_file, 
     assert row["iterations"] == 0
 
 
-def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_same(sweep_file, tmp_path):
+def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_same(sweep_file, tmp_path, capfd):
     """A peer that takes jobs and never answers, while its lease stays alive: only the job
-    timeout notices it."""
+    timeout notices it, and says so (Zenoh's timeout is no reply from another sender)."""
     path = sweep_file(seeds=[0])
     reference = run_cli("run", str(path), "--in-process", "--run-dir", str(tmp_path / "reference"))
     assert reference.returncode == 0, reference.stdout + reference.stderr
@@ -373,6 +373,8 @@ def test_a_worker_that_hangs_on_its_jobs_is_timed_out_and_the_numbers_stay_the_s
         hanger.close()
         coordinator.close()
     assert held, "the hanging peer got no job"
+    said = capfd.readouterr().err
+    assert "(Timeout); sent again" in said and "from another sender" not in said, said
     assert read_metrics(tmp_path / "run") == read_metrics(tmp_path / "reference")
     assert read_summary(tmp_path / "run") == read_summary(tmp_path / "reference")
 
