@@ -1,6 +1,6 @@
 """docs/tracking.md, made from run directories of tracking tasks: what samcon and mpc reconstructed,
-how often a feedback policy and the planner itself survive pushed starts, DAgger's student, PPO's
-progress, and the pictures of the runs.
+how often a feedback policy, the planner itself and PPO's and DAgger's policies survive pushed starts,
+DAgger's student, PPO's progress, and the pictures of the runs.
 
     python docs/tracking_results.py RUN_DIR... [--out docs/tracking.md]
 
@@ -54,6 +54,7 @@ SHOWN_ERRORS = ("root_error", "body_error", "body_rotation_error", "joint_angle_
 SHOWN = [TRACKING_COLUMNS.index(name) for name in SHOWN_ERRORS]
 HELD_OUT_SEEDS = np.arange(1_000_000, 1_000_100)  # never drawn by a trial's generator in practice
 PUSHES = (0.0001, 0.001, 0.01, 0.05, 0.3)  # m/s: the time-varying LQR's starts, up to the feedback table's
+FEEDBACK_CYCLES = 3  # the feedback table's episodes: three of the clip's cycles from its start
 MILESTONES = (250_000, 500_000, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000)
 
 
@@ -97,6 +98,7 @@ def made_sections(runs: list[dict], out: Path) -> dict[str, list[str]]:
         "pushed": (pushed, _pushed),
         "tvlqr": ([r for r in runs if r["algorithm"] == "ilqr" and r["sweep"].get("policy", {}).get("a_hat")], _tvlqr),
         "dagger": ([r for r in runs if r["algorithm"] == "dagger"], _dagger),
+        "mlp-pushed": ([r for r in runs if r["algorithm"] in ("ppo", "dagger")], _mlp_pushed),
     }
     made = {key: _made_by(chosen, make(chosen)) for key, (chosen, make) in groups.items() if chosen}
     for run in runs:
@@ -280,6 +282,12 @@ def _survival(task: ImitateSpec, policy, params: np.ndarray) -> str:
     )
     [done] = _run(wire.Job(job_id="docs/feedback", task=task, policy=policy, requests=(request,)))
     assert isinstance(done, Evaluated)
+    return _shares(task, done)
+
+
+def _shares(task: ImitateSpec, done: Evaluated) -> str:
+    """The share of the episodes that reach the end, the share that walk one cycle, their mean length."""
+    info = task_info(task)
     cycle = round(clip_duration(task) / info.frame_dt)
     whole, one = np.mean(done.lengths == info.max_episode_steps), np.mean(done.lengths >= cycle)
     return f"{whole:.0%}, {one:.0%}, {done.lengths.mean():.0f} steps"
@@ -501,6 +509,52 @@ def _dagger(runs: list[dict]) -> list[str]:
             f"| {errors[0]:.4f}, {errors[-1]:.4f} | {_phase_alone(folder, visits[-1], settings):.4f} "
             f"| {rows[-1]['env_steps']:,} "
             f"| {rows[-1]['elapsed_s']:.0f} s |"
+        )
+    return [*lines, ""]
+
+
+def _mlp_pushed(runs: list[dict]) -> list[str]:
+    lines = [
+        "## PPO's and DAgger's policies from the feedback table's pushed starts",
+        "",
+        "The best MLP policy of each run, trained on episodes from reference-state starts, none pushed, from the",
+        f"feedback table's {len(HELD_OUT_SEEDS)} held-out starts: the clip's start with the root pushed "
+        f"({PUSHES[-1]:g} m/s), for {FEEDBACK_CYCLES} of the clip's",
+        "cycles, as that table and the time-varying LQR's last rows measure the linear feedbacks: the share",
+        "that reach the end without a fall, the share that walk one cycle, the mean length, and the mean root",
+        "error over the steps.",
+        "",
+        "| sweep file | algorithm | starts as | survived, walked a cycle, mean length | root (m) |",
+        "|---|---|---|---|---|",
+    ]
+    for run in runs:
+        folder, config, task = _trial(run)
+        pushed = task.model_copy(
+            update={
+                "reference_init": False,
+                "perturb_start": PUSHES[-1],
+                "episode_seconds": FEEDBACK_CYCLES * clip_duration(task),
+            }
+        )
+        info = task_info(pushed)
+        saved = read_policy(folder / "best_policy.npz", config.policy, info.obs_dim, info.act_dim)
+        request = Evaluate(
+            params=saved.params,
+            seeds=HELD_OUT_SEEDS,
+            obs_mean=saved.obs_mean,
+            obs_std=saved.obs_std,
+            obs_clip=saved.obs_clip,
+        )
+        [done] = _run(wire.Job(job_id="docs/mlp-pushed", task=pushed, policy=config.policy, requests=(request,)))
+        assert isinstance(done, Evaluated)
+        start = run["sweep"]["policy"].get("init")  # the trial folder it started as (absolute)
+        initial = (
+            f"{Path(start).parents[1].name}'s best" if start else "zero" if run["algorithm"] == "dagger" else "random"
+        )
+        root = done.tracking[:, TRACKING_COLUMNS.index("root_error")].mean()
+        lines.append(
+            f"| `experiments/{run['sweep']['name']}.yaml` | {run['algorithm']} | {initial} "
+            f"| {_shares(pushed, done)} | {root:.3f} |"
         )
     return [*lines, ""]
 

@@ -28,7 +28,7 @@ def test_every_section_of_results_md_says_what_made_it():
 
 def test_every_section_of_tracking_md_says_what_made_it_and_imported_clips_have_their_own():
     found = sections.read((ROOT / "docs" / "tracking.md").read_text())
-    assert list(found) == ["samcon", "mpc", "imported", "feedback", "pushed", "tvlqr", "dagger", "ppo-walk", "pictures"]
+    assert list(found) == "samcon mpc imported feedback pushed tvlqr dagger ppo-walk mlp-pushed pictures".split()
     for key, text in found.items():
         assert text.lstrip().startswith("#") and "Made by" in text, key
         assert ("games105_" in text) == (key == "imported"), key
