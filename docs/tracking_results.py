@@ -1,12 +1,13 @@
 """docs/tracking.md, made from run directories of tracking tasks: what samcon and mpc reconstructed,
-how often a feedback policy, the planner itself and PPO's and DAgger's policies survive pushed starts,
-DAgger's student, PPO's progress, and the pictures of the runs.
+how often a feedback policy, the planner itself, PPO's and DAgger's policies and their linear
+expansions survive pushed starts, DAgger's student, PPO's progress, and the pictures of the runs.
 
     python docs/tracking_results.py RUN_DIR... [--out docs/tracking.md]
 
 Numbers that training does not log are computed here with the workers' own code: the zero-offset
-baseline of a samcon trial, a feedback policy's episodes on seeds it was not trained on, and where a
-time-varying LQR's pushed starts first touch the floor otherwise than its trajectory.
+baseline of a samcon trial, a feedback policy's episodes on seeds it was not trained on, where a
+time-varying LQR's pushed starts first touch the floor otherwise than its trajectory, and an MLP
+policy's first-order expansion along its own walk.
 The document is made of sections (docs/sections.py): a run of the script remakes the rows of its
 runs' sweep files and keeps the other sections and rows (`sections.with_kept_rows`). Needs matplotlib
 (`pip install 'choreograph[docs]'`).
@@ -23,9 +24,11 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from algorithms.common.interface import Policy  # noqa: E402
 from algorithms.dagger import DaggerParams  # noqa: E402
 from algorithms.ilqr import IlqrParams  # noqa: E402
 from algorithms.mpc import MpcParams  # noqa: E402
@@ -41,7 +44,7 @@ from workers.contract import wire  # noqa: E402
 from workers.contract.kinds import Evaluate, Evaluated  # noqa: E402
 from workers.contract.motion import TRACKING_COLUMNS, ImitateSpec  # noqa: E402
 from workers.contract.planning import Simulate, Simulated  # noqa: E402
-from workers.contract.policies import layout, pack, unflatten  # noqa: E402
+from workers.contract.policies import PolicySpec, layout, pack, unflatten  # noqa: E402
 from workers.contract.policies.feedback import FeedbackPolicy  # noqa: E402
 from workers.contract.policies.time_varying import TimeVaryingPolicy  # noqa: E402
 from workers.simulation.handlers import JobRunner, actor  # noqa: E402
@@ -282,15 +285,15 @@ def _survival(task: ImitateSpec, policy, params: np.ndarray) -> str:
     )
     [done] = _run(wire.Job(job_id="docs/feedback", task=task, policy=policy, requests=(request,)))
     assert isinstance(done, Evaluated)
-    return _shares(task, done)
+    return _shares(task, done.lengths)
 
 
-def _shares(task: ImitateSpec, done: Evaluated) -> str:
+def _shares(task: ImitateSpec, lengths: np.ndarray) -> str:
     """The share of the episodes that reach the end, the share that walk one cycle, their mean length."""
     info = task_info(task)
     cycle = round(clip_duration(task) / info.frame_dt)
-    whole, one = np.mean(done.lengths == info.max_episode_steps), np.mean(done.lengths >= cycle)
-    return f"{whole:.0%}, {one:.0%}, {done.lengths.mean():.0f} steps"
+    whole, one = np.mean(lengths == info.max_episode_steps), np.mean(lengths >= cycle)
+    return f"{whole:.0%}, {one:.0%}, {lengths.mean():.0f} steps"
 
 
 def clip_duration(task: ImitateSpec) -> float:
@@ -384,7 +387,10 @@ def _tvlqr(runs: list[dict]) -> list[str]:
         "one). Under the LQR, the share of the starts whose contact points come to differ from the trajectory's",
         "after the same step, the median of that step, and the medians of the deviation's norm (x - x_t, as the",
         "gains see it) the step before and at it: where they first differ, the deviation jumps in that one",
-        "step, at the smaller pushes from thousandths or less to tenths, and not every start recovers.",
+        "step, at the smaller pushes from thousandths or less to tenths, and not every start recovers. That is",
+        "not all of it: PPO's walk changes its contact points about as often, and a linear feedback around it,",
+        "its policy's own first-order expansion, keeps most of the largest pushes up (the section on PPO's and",
+        "DAgger's policies from these starts).",
         "",
         "| sweep file | a_hat: steps | costs: position, velocity, action, drift | push (m/s) "
         "| time-varying LQR: survived, walked a cycle, mean length | open loop alone: the same "
@@ -429,13 +435,17 @@ def _contacts_per_step(
 
     def seen(i: int) -> None:
         if i < len(states):
-            points = tuple(sorted(map(tuple, np.sort(data.contact.geom[: data.ncon], axis=1).tolist())))
-            episodes[-1].append((points, float(np.linalg.norm(task.deviation_from(states[i])))))
+            episodes[-1].append((_contact_points(data), float(np.linalg.norm(task.deviation_from(states[i])))))
 
     for seed in seeds:
         episodes.append([])
         run_episode(task, policy_actor, int(seed), np.empty((info.max_episode_steps, info.obs_dim)), seen)
     return episodes
+
+
+def _contact_points(data: mujoco.MjData) -> tuple:
+    """The pairs of geoms in contact, sorted, each as often as it touches (a box on a plane: up to 4)."""
+    return tuple(sorted(map(tuple, np.sort(data.contact.geom[: data.ncon], axis=1).tolist())))
 
 
 def _contacts_differ(
@@ -522,10 +532,15 @@ def _mlp_pushed(runs: list[dict]) -> list[str]:
         f"({PUSHES[-1]:g} m/s), for {FEEDBACK_CYCLES} of the clip's",
         "cycles, as that table and the time-varying LQR's last rows measure the linear feedbacks: the share",
         "that reach the end without a fall, the share that walk one cycle, the mean length, and the mean root",
-        "error over the steps.",
+        "error over the steps. Beside it, a linear feedback around the policy's own walk: its walk from the",
+        "unpushed start (o_t, a_t: the observations and the actions), then from the pushed starts its",
+        "first-order expansion along that walk, a = a_t + J_t (o - o_t), J_t the policy's Jacobian at o_t",
+        "(centred differences), and the walk's actions alone; and how often the walk's contact points change, as",
+        "the time-varying LQR's table counts its trajectory's. Where the walk itself falls, there is none.",
         "",
-        "| sweep file | algorithm | starts as | survived, walked a cycle, mean length | root (m) |",
-        "|---|---|---|---|---|",
+        "| sweep file | algorithm | starts as | survived, walked a cycle, mean length | root (m) "
+        "| its walk's contact changes | a_t + J_t (o - o_t): the same | a_t alone: the same |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         folder, config, task = _trial(run)
@@ -554,9 +569,55 @@ def _mlp_pushed(runs: list[dict]) -> list[str]:
         root = done.tracking[:, TRACKING_COLUMNS.index("root_error")].mean()
         lines.append(
             f"| `experiments/{run['sweep']['name']}.yaml` | {run['algorithm']} | {initial} "
-            f"| {_shares(pushed, done)} | {root:.3f} |"
+            f"| {_shares(pushed, done.lengths)} | {root:.3f} | {_expanded(pushed, config.policy, saved)} |"
         )
     return [*lines, ""]
+
+
+class _Expansion:
+    """A policy's first-order expansion along a walk, a = a_t + J_t (o - o_t), for one episode."""
+
+    reset_options = None  # the policy's own: the task's reset
+    horizon = None
+
+    def __init__(self, walk: tuple[np.ndarray, np.ndarray, np.ndarray], low: np.ndarray, high: np.ndarray):
+        (self.observations, self.actions, self.gains), self.low, self.high = walk, low, high
+        self.step = 0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        t, self.step = self.step, self.step + 1
+        return np.clip(self.actions[t] + self.gains[t] @ (obs - self.observations[t]), self.low, self.high)
+
+
+def _expanded(pushed: ImitateSpec, policy: PolicySpec, saved: Policy) -> str:
+    """The policy's walk from the unpushed start: its contact changes; then from the pushed starts, the
+    policy's expansion along it and its actions alone (J_t = 0), each as _shares. Or where it falls."""
+    task = Task(pushed.model_copy(update={"perturb_start": 0.0}))
+    info = task.info
+    mean = actor(task, policy, saved.params, saved.obs_mean, saved.obs_std, saved.obs_clip, bounded=False)
+    acting = actor(task, policy, saved.params, saved.obs_mean, saved.obs_std, saved.obs_clip)
+    observations, own = np.empty((info.max_episode_steps, info.obs_dim)), []
+
+    def seen(i: int) -> None:  # as the time-varying LQR's table counts its trajectory's
+        if i < info.max_episode_steps:
+            own.append(_contact_points(task.env.data))
+
+    _, length, _ = run_episode(task, acting, 0, observations, seen)
+    if length < info.max_episode_steps:
+        return f"- | its walk falls at step {length} | -"
+    changes = f"{sum(a != b for a, b in zip(own, own[1:]))} of {len(own) - 1}"
+    eps = 1e-5  # on the raw observation; the policy is smooth (tanh units)
+    steps = np.eye(info.obs_dim) * eps
+    gains = np.array([np.array([mean(o + d) - mean(o - d) for d in steps]).T / (2 * eps) for o in observations])
+    actions = np.array([mean(o) for o in observations])
+    pushed_task, cells = Task(pushed), []
+    for walk_gains in (gains, np.zeros_like(gains)):
+        lengths = []
+        for seed in HELD_OUT_SEEDS:
+            expansion = _Expansion((observations, actions, walk_gains), info.act_low, info.act_high)
+            lengths.append(run_episode(pushed_task, expansion, int(seed), np.empty_like(observations))[1])
+        cells.append(_shares(pushed, np.array(lengths)))
+    return " | ".join([changes, *cells])
 
 
 def _held_out(folder: Path, config: TrialConfig, task: ImitateSpec) -> str:
