@@ -551,17 +551,7 @@ def _mlp_pushed(runs: list[dict]) -> list[str]:
                 "episode_seconds": FEEDBACK_CYCLES * clip_duration(task),
             }
         )
-        info = task_info(pushed)
-        saved = read_policy(folder / "best_policy.npz", config.policy, info.obs_dim, info.act_dim)
-        request = Evaluate(
-            params=saved.params,
-            seeds=HELD_OUT_SEEDS,
-            obs_mean=saved.obs_mean,
-            obs_std=saved.obs_std,
-            obs_clip=saved.obs_clip,
-        )
-        [done] = _run(wire.Job(job_id="docs/mlp-pushed", task=pushed, policy=config.policy, requests=(request,)))
-        assert isinstance(done, Evaluated)
+        done, saved = _held_out_episodes(folder, config, pushed)
         start = run["sweep"]["policy"].get("init")  # the trial folder it started as (absolute)
         initial = (
             f"{Path(start).parents[1].name}'s best" if start else "zero" if run["algorithm"] == "dagger" else "random"
@@ -623,6 +613,14 @@ def _expanded(pushed: ImitateSpec, policy: PolicySpec, saved: Policy) -> str:
 def _held_out(folder: Path, config: TrialConfig, task: ImitateSpec) -> str:
     """A trial folder's best policy from the held-out starts: the share that reach the episode's end,
     the mean length, and the mean joint angle and end-effector errors (means over each episode's steps)."""
+    done, _ = _held_out_episodes(folder, config, task)
+    whole = np.mean(done.lengths == task_info(task).max_episode_steps)
+    joint, effector = (done.tracking[:, TRACKING_COLUMNS.index(name)].mean() for name in SHOWN_ERRORS[3:])
+    return f"{whole:.0%}, {done.lengths.mean():.0f} steps; {joint:.3f} rad, {effector:.3f} m"
+
+
+def _held_out_episodes(folder: Path, config: TrialConfig, task: ImitateSpec) -> tuple[Evaluated, Policy]:
+    """A trial folder's best policy, with its normalizer, and its episodes on `task` from the held-out starts."""
     info = task_info(task)
     saved = read_policy(folder / "best_policy.npz", config.policy, info.obs_dim, info.act_dim)
     request = Evaluate(
@@ -632,11 +630,9 @@ def _held_out(folder: Path, config: TrialConfig, task: ImitateSpec) -> str:
         obs_std=saved.obs_std,
         obs_clip=saved.obs_clip,
     )
-    [done] = _run(wire.Job(job_id="docs/dagger", task=task, policy=config.policy, requests=(request,)))
+    [done] = _run(wire.Job(job_id="docs/held-out", task=task, policy=config.policy, requests=(request,)))
     assert isinstance(done, Evaluated)
-    whole = np.mean(done.lengths == info.max_episode_steps)
-    joint, effector = (done.tracking[:, TRACKING_COLUMNS.index(name)].mean() for name in SHOWN_ERRORS[3:])
-    return f"{whole:.0%}, {done.lengths.mean():.0f} steps; {joint:.3f} rad, {effector:.3f} m"
+    return done, saved
 
 
 def _phase_alone(folder: Path, visit: dict, settings: DaggerParams) -> float:
